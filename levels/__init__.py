@@ -1,0 +1,1 @@
+"""Level estimators of omip-py: features, rigid bodies, joints, segmentation."""

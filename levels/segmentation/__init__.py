@@ -1,0 +1,1 @@
+"""Motion segmentation of 3D point tracks: AVPED and baselines."""

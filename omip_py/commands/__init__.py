@@ -1,0 +1,1 @@
+"""Sub-commands of the omip-py command line."""

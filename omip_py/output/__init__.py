@@ -1,0 +1,1 @@
+"""Output writers: result.json, timeline, features.csv, URDF, plots."""

@@ -1,0 +1,1 @@
+"""Synthetic articulated RGB-D scenes with exact ground truth."""
