@@ -1,1 +1,38 @@
-"""Synthetic articulated RGB-D scenes with exact ground truth."""
+"""Synthetic articulated RGB-D scenes with exact ground truth.
+
+``list_scenes()`` names the scenes, ``scene_truth(name, options)`` gives their analytic
+ground truth and ``point_tracks(name, options)`` ideal 3D point tracks. Ground truth lives beside
+a recording in ``<recording>.truth/`` (see ``omip_py.synth.truth``); ``load_truth(recording)``
+reads it.
+"""
+
+from __future__ import annotations
+
+from omip_py.synth.options import SynthOptions
+from omip_py.synth.scenes import list_scenes
+from omip_py.synth.tracks import PointTracks, point_tracks
+from omip_py.synth.truth import (
+    NO_LABEL,
+    OCCLUDER_LABEL,
+    JointTruth,
+    SceneTruth,
+    load_truth,
+    read_labels,
+    scene_truth,
+    truth_dir,
+)
+
+__all__ = [
+    "SynthOptions",
+    "SceneTruth",
+    "JointTruth",
+    "PointTracks",
+    "list_scenes",
+    "scene_truth",
+    "point_tracks",
+    "load_truth",
+    "read_labels",
+    "truth_dir",
+    "NO_LABEL",
+    "OCCLUDER_LABEL",
+]

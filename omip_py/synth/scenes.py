@@ -1,0 +1,431 @@
+"""The synthetic scenes: textured boxes in a room, their joints and motion profiles.
+
+Every scene is described in a world frame W (x right, y away from the camera, z up, floor at
+z = 0, back wall at y = 0.75) at rest: each part is a set of axis-aligned boxes, and every part
+other than part 0 (the static environment: floor, wall and the object's carcass) hangs on a parent
+part by a joint whose axis and point are given in the parent's frame, which coincides with W at
+rest. A joint's value follows a profile over normalised time u in [0, 1] (0 at the first frame, 1 at
+the last), made of keyframes joined by smooth (zero-velocity at the keys) segments, so that flat
+stretches are pauses. All profiles are 0 at u = 0: every part is at rest at the first frame.
+
+The ``free`` scene's box follows a pose profile (three translations and three angles with
+staggered keyframes, so its twist changes direction along the way) instead of a joint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "Box",
+    "Profile",
+    "PoseProfile",
+    "JointSpec",
+    "PartSpec",
+    "SceneSpec",
+    "list_scenes",
+    "get_scene",
+]
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box of a part at rest, in W.
+
+    Attributes:
+        lo, hi: opposite corners (3,) in metres, lo < hi componentwise.
+    """
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+    @property
+    def center(self) -> np.ndarray:
+        return (np.asarray(self.lo) + np.asarray(self.hi)) / 2.0
+
+    @property
+    def half(self) -> np.ndarray:
+        return (np.asarray(self.hi) - np.asarray(self.lo)) / 2.0
+
+
+def _box(x: tuple[float, float], y: tuple[float, float], z: tuple[float, float]) -> Box:
+    return Box((x[0], y[0], z[0]), (x[1], y[1], z[1]))
+
+
+def smoothstep(s: np.ndarray) -> np.ndarray:
+    """Zero-velocity, zero-acceleration blend on [0, 1] (quintic smootherstep)."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (s * (6.0 * s - 15.0) + 10.0)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A scalar motion profile over normalised time: keyframes (u, value) joined smoothly.
+
+    Before the first key the value is the first value, after the last key the last value.
+    """
+
+    keys: tuple[tuple[float, float], ...]
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        ku = np.array([k[0] for k in self.keys])
+        kv = np.array([k[1] for k in self.keys])
+        out = np.full(u.shape, kv[0])
+        for i in range(len(ku) - 1):
+            s = smoothstep((u - ku[i]) / max(ku[i + 1] - ku[i], 1e-12))
+            seg = (u >= ku[i]) & (u <= ku[i + 1]) if i == 0 else (u > ku[i]) & (u <= ku[i + 1])
+            out = np.where(seg, kv[i] + (kv[i + 1] - kv[i]) * s, out)
+        return np.where(u > ku[-1], kv[-1], out)
+
+    def moving_intervals(self) -> list[tuple[float, float]]:
+        """The (u_start, u_end) stretches between keys where the value changes."""
+        out = []
+        for (u0, v0), (u1, v1) in zip(self.keys[:-1], self.keys[1:], strict=True):
+            if v0 != v1:
+                if out and abs(out[-1][1] - u0) < 1e-9:
+                    out[-1] = (out[-1][0], u1)
+                else:
+                    out.append((u0, u1))
+        return out
+
+
+@dataclass(frozen=True)
+class PoseProfile:
+    """A free motion of a part about a centre c (3,) in W: translation and roll/pitch/yaw profiles.
+
+    The part's pose in W is ``[R, c + t - R c]`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+    """
+
+    center: tuple[float, float, float]
+    tx: Profile
+    ty: Profile
+    tz: Profile
+    roll: Profile
+    pitch: Profile
+    yaw: Profile
+
+    def moving_intervals(self) -> list[tuple[float, float]]:
+        spans = [
+            iv
+            for p in (self.tx, self.ty, self.tz, self.roll, self.pitch, self.yaw)
+            for iv in p.moving_intervals()
+        ]
+        return [(min(a for a, _ in spans), max(b for _, b in spans))] if spans else []
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """The joint of a part on its parent, in the parent's frame at rest (= W at rest).
+
+    Attributes:
+        type: 'prismatic', 'revolute' or 'disconnected' (a free motion given by ``pose_profile``).
+        axis: unit axis (3,) oriented so that the profile's values are >= 0 (None if free).
+        point: a point (3,) on the axis (revolute), None otherwise.
+        profile: the joint value over normalised time (m or rad), None if free.
+        pose_profile: the free motion, for 'disconnected' only.
+    """
+
+    type: str
+    axis: tuple[float, float, float] | None = None
+    point: tuple[float, float, float] | None = None
+    profile: Profile | None = None
+    pose_profile: PoseProfile | None = None
+
+    def moving_intervals(self) -> list[tuple[float, float]]:
+        if self.pose_profile is not None:
+            return self.pose_profile.moving_intervals()
+        return self.profile.moving_intervals() if self.profile is not None else []
+
+
+@dataclass(frozen=True)
+class PartSpec:
+    """A rigid part: its boxes at rest and, except for the static part, its joint.
+
+    Attributes:
+        name: the part's name.
+        boxes: its boxes at rest, in W.
+        parent: index of the parent part (None for the static part 0).
+        joint: the joint on the parent (None for the static part).
+        handle: the point (3,) in W at rest where a hand grasps the part (None: not grasped).
+    """
+
+    name: str
+    boxes: tuple[Box, ...]
+    parent: int | None = None
+    joint: JointSpec | None = None
+    handle: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A whole scene: parts (part 0 static, parents before children) and the camera at rest.
+
+    Attributes:
+        name: the scene's name.
+        description: one line.
+        parts: the parts, part 0 the static environment.
+        eye, target: camera position and the point it looks at (3,) in W at the first frame.
+    """
+
+    name: str
+    description: str
+    parts: tuple[PartSpec, ...]
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    hand_boxes: tuple[Box, ...] = field(default=())
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parts)
+
+
+# The room: floor and back wall, shared by every scene.
+_ROOM = (
+    _box((-2.5, 2.5), (-2.5, 0.8), (-0.05, 0.0)),
+    _box((-2.5, 2.5), (0.75, 0.8), (0.0, 2.6)),
+)
+
+# The hand in its own frame: origin at the grasped handle, W-aligned at rest; a palm in front of
+# the handle and a forearm reaching back towards the camera and down.
+_HAND = (
+    _box((-0.045, 0.045), (-0.07, -0.025), (-0.05, 0.05)),
+    _box((-0.035, 0.035), (-0.40, -0.07), (-0.09, -0.02)),
+)
+
+_DEG = np.pi / 180.0
+
+
+def _drawer_parts(
+    carcass_x: tuple[float, float], carcass_z: tuple[float, float], drawer_z: tuple[float, float]
+) -> tuple[Box, Box, Box]:
+    """Carcass, drawer body and drawer handle of a cabinet with its front at y = 0.25."""
+    carcass = _box(carcass_x, (0.25, 0.70), carcass_z)
+    x0, x1 = carcass_x[0] + 0.04, carcass_x[1] - 0.04
+    # The drawer's front stands 5 mm proud of the carcass so that no surfaces coincide.
+    drawer = _box((x0, x1), (0.245, 0.65), drawer_z)
+    zc = (drawer_z[0] + drawer_z[1]) / 2.0
+    handle = _box((-0.07, 0.07), (0.222, 0.245), (zc - 0.012, zc + 0.012))
+    return carcass, drawer, handle
+
+
+def _scene_drawer() -> SceneSpec:
+    carcass, drawer, handle = _drawer_parts((-0.3, 0.3), (0.0, 0.8), (0.56, 0.75))
+    zc = handle.center[2]
+    profile = Profile(((0.0, 0.0), (0.15, 0.0), (0.45, 0.26), (0.55, 0.26), (0.75, 0.12),
+                       (0.82, 0.12), (0.95, 0.22), (1.0, 0.22)))
+    return SceneSpec(
+        "drawer",
+        "a drawer pulled out of a cabinet (prismatic), pushed half back, pulled again",
+        (
+            PartSpec("static", _ROOM + (carcass,)),
+            PartSpec("drawer", (drawer, handle), 0, JointSpec("prismatic", (0.0, -1.0, 0.0),
+                                                             None, profile),
+                     handle=(0.0, 0.222, zc)),
+        ),
+        eye=(0.35, -0.75, 1.3),
+        target=(0.0, 0.3, 0.5),
+        hand_boxes=_HAND,
+    )
+
+
+def _door_boxes(
+    x: tuple[float, float], z: tuple[float, float], hinge_left: bool = True
+) -> tuple[Box, Box, tuple[float, float, float], tuple[float, float, float], tuple]:
+    """Door panel 2 mm in front of a carcass front at y = 0.25, its handle, hinge point and axis."""
+    panel = _box(x, (0.228, 0.248), z)
+    zc = (z[0] + z[1]) / 2.0
+    if hinge_left:
+        hx = x[1] - 0.06
+        handle = _box((hx - 0.012, hx + 0.012), (0.205, 0.228), (zc - 0.09, zc + 0.09))
+        # The hinge is on the panel's back left edge; turning about -z swings the free edge out.
+        return panel, handle, (x[0], 0.248, zc), (0.0, 0.0, -1.0), (hx, 0.205, zc)
+    hx = x[0] + 0.06
+    handle = _box((hx - 0.012, hx + 0.012), (0.205, 0.228), (zc - 0.09, zc + 0.09))
+    return panel, handle, (x[1], 0.248, zc), (0.0, 0.0, 1.0), (hx, 0.205, zc)
+
+
+def _scene_door() -> SceneSpec:
+    carcass = _box((-0.3, 0.3), (0.25, 0.70), (0.0, 1.1))
+    panel, handle, point, axis, grip = _door_boxes((-0.28, 0.28), (0.03, 1.07))
+    profile = Profile(((0.0, 0.0), (0.18, 0.0), (0.48, 80 * _DEG), (0.58, 80 * _DEG),
+                       (0.78, 35 * _DEG), (0.85, 35 * _DEG), (0.97, 60 * _DEG), (1.0, 60 * _DEG)))
+    return SceneSpec(
+        "door",
+        "a cabinet door swung open about a vertical hinge (revolute), half closed, opened again",
+        (
+            PartSpec("static", _ROOM + (carcass,)),
+            PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, profile),
+                     handle=grip),
+        ),
+        eye=(0.25, -0.85, 1.35),
+        target=(0.0, 0.3, 0.55),
+        hand_boxes=_HAND,
+    )
+
+
+def _lid_boxes(
+    x: tuple[float, float], y: tuple[float, float], z0: float, thickness: float = 0.035
+) -> tuple[Box, Box, tuple[float, float, float], tuple[float, float, float], tuple]:
+    """A lid resting on a box top at height z0, hinged at its back edge.
+
+    Returns the lid, its handle, the hinge point and axis, and the grasp point.
+    """
+    xc = (x[0] + x[1]) / 2.0
+    z1 = z0 + 0.002 + thickness
+    lid = _box((x[0] - 0.01, x[1] + 0.01), (y[0] - 0.01, y[1]), (z0 + 0.002, z1))
+    handle = _box((xc - 0.05, xc + 0.05), (y[0] - 0.028, y[0] - 0.01), (z0 + 0.006, z1 - 0.004))
+    grip = (xc, y[0] - 0.028, (z0 + z1) / 2.0)
+    # Turning about -x through the back bottom edge lifts the front edge.
+    return lid, handle, (xc, y[1], z0 + 0.002), (-1.0, 0.0, 0.0), grip
+
+
+def _scene_lid() -> SceneSpec:
+    chest = _box((-0.25, 0.25), (0.2, 0.5), (0.0, 0.35))
+    lid, handle, point, axis, grip = _lid_boxes((-0.25, 0.25), (0.2, 0.5), 0.35)
+    profile = Profile(((0.0, 0.0), (0.15, 0.0), (0.45, 60 * _DEG), (0.58, 60 * _DEG),
+                       (0.75, 25 * _DEG), (0.82, 25 * _DEG), (0.95, 50 * _DEG), (1.0, 50 * _DEG)))
+    return SceneSpec(
+        "lid",
+        "the lid of a chest lifted about a horizontal hinge (revolute), lowered, lifted again",
+        (
+            PartSpec("static", _ROOM + (chest,)),
+            PartSpec("lid", (lid, handle), 0, JointSpec("revolute", axis, point, profile),
+                     handle=grip),
+        ),
+        eye=(0.2, -0.6, 1.05),
+        target=(0.0, 0.35, 0.3),
+        hand_boxes=_HAND,
+    )
+
+
+def _cabinet_parts() -> tuple[Box, Box, Box, Box, Box, tuple, tuple, tuple, float]:
+    carcass, drawer, dhandle = _drawer_parts((-0.35, 0.35), (0.0, 0.8), (0.58, 0.76))
+    panel, handle, point, axis, grip = _door_boxes((-0.33, 0.33), (0.04, 0.55))
+    return carcass, drawer, dhandle, panel, handle, point, axis, grip, dhandle.center[2]
+
+
+def _scene_cabinet() -> SceneSpec:
+    carcass, drawer, dhandle, panel, handle, point, axis, grip, zc = _cabinet_parts()
+    drawer_profile = Profile(((0.0, 0.0), (0.08, 0.0), (0.26, 0.25), (0.32, 0.25),
+                              (0.44, 0.08), (1.0, 0.08)))
+    door_profile = Profile(((0.0, 0.0), (0.52, 0.0), (0.72, 75 * _DEG), (0.8, 75 * _DEG),
+                            (0.92, 40 * _DEG), (1.0, 40 * _DEG)))
+    return SceneSpec(
+        "cabinet",
+        "a cabinet whose top drawer is pulled and pushed back, then whose door is opened",
+        (
+            PartSpec("static", _ROOM + (carcass,)),
+            PartSpec("drawer", (drawer, dhandle), 0,
+                     JointSpec("prismatic", (0.0, -1.0, 0.0), None, drawer_profile),
+                     handle=(0.0, 0.222, zc)),
+            PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, door_profile),
+                     handle=grip),
+        ),
+        eye=(0.3, -0.8, 1.3),
+        target=(0.0, 0.3, 0.45),
+        hand_boxes=_HAND,
+    )
+
+
+def _scene_static() -> SceneSpec:
+    carcass, drawer, dhandle, panel, handle, _, _, _, _ = _cabinet_parts()
+    return SceneSpec(
+        "static",
+        "the cabinet, nothing moves",
+        (PartSpec("static", _ROOM + (carcass, drawer, dhandle, panel, handle)),),
+        eye=(0.3, -0.8, 1.3),
+        target=(0.0, 0.3, 0.45),
+        hand_boxes=_HAND,
+    )
+
+
+def _scene_chain() -> SceneSpec:
+    sideboard = _box((-0.5, 0.5), (0.3, 0.7), (0.0, 0.5))
+    body = _box((-0.34, -0.04), (0.36, 0.6), (0.5, 0.64))
+    bhandle = _box((-0.23, -0.15), (0.338, 0.36), (0.555, 0.585))
+    lid, lhandle, point, axis, lgrip = _lid_boxes((-0.34, -0.04), (0.36, 0.6), 0.64, 0.025)
+    slide = Profile(((0.0, 0.0), (0.1, 0.0), (0.32, 0.25), (0.75, 0.25), (0.92, 0.12),
+                     (1.0, 0.12)))
+    lift = Profile(((0.0, 0.0), (0.42, 0.0), (0.6, 65 * _DEG), (0.66, 65 * _DEG),
+                    (0.72, 50 * _DEG), (1.0, 50 * _DEG)))
+    return SceneSpec(
+        "chain",
+        "a box slid along a sideboard (prismatic) whose lid is then lifted (revolute on the box), "
+        "then slid back with the lid open",
+        (
+            PartSpec("static", _ROOM + (sideboard,)),
+            PartSpec("box", (body, bhandle), 0,
+                     JointSpec("prismatic", (1.0, 0.0, 0.0), None, slide),
+                     handle=(-0.19, 0.338, 0.57)),
+            PartSpec("lid", (lid, lhandle), 1, JointSpec("revolute", axis, point, lift),
+                     handle=lgrip),
+        ),
+        eye=(0.15, -0.6, 1.35),
+        target=(0.0, 0.45, 0.55),
+        hand_boxes=_HAND,
+    )
+
+
+def _scene_free() -> SceneSpec:
+    table = _box((-0.45, 0.45), (0.2, 0.65), (0.0, 0.45))
+    box = _box((-0.1, 0.1), (0.3, 0.45), (0.45, 0.6))
+    c = tuple(box.center.tolist())
+    motion = PoseProfile(
+        c,
+        tx=Profile(((0.0, 0.0), (0.25, 0.0), (0.5, 0.12), (0.7, -0.1), (0.9, 0.05), (1.0, 0.05))),
+        ty=Profile(((0.0, 0.0), (0.3, 0.0), (0.55, -0.1), (0.8, 0.02), (1.0, 0.02))),
+        tz=Profile(((0.0, 0.0), (0.12, 0.0), (0.3, 0.18), (0.6, 0.25), (0.85, 0.12), (1.0, 0.12))),
+        roll=Profile(((0.0, 0.0), (0.35, 0.0), (0.55, 25 * _DEG), (0.8, -10 * _DEG),
+                      (1.0, -10 * _DEG))),
+        pitch=Profile(((0.0, 0.0), (0.5, 0.0), (0.7, 20 * _DEG), (0.9, 30 * _DEG),
+                       (1.0, 30 * _DEG))),
+        yaw=Profile(((0.0, 0.0), (0.2, 0.0), (0.45, 40 * _DEG), (0.75, -20 * _DEG),
+                     (1.0, -20 * _DEG))),
+    )
+    return SceneSpec(
+        "free",
+        "a box lifted off a table and carried freely, turning about changing axes (disconnected)",
+        (
+            PartSpec("static", _ROOM + (table,)),
+            PartSpec("box", (box,), 0, JointSpec("disconnected", pose_profile=motion),
+                     handle=(0.0, 0.3, 0.525)),
+        ),
+        eye=(0.2, -0.8, 1.35),
+        target=(0.0, 0.35, 0.6),
+        hand_boxes=_HAND,
+    )
+
+
+_SCENES = {
+    "drawer": _scene_drawer,
+    "door": _scene_door,
+    "lid": _scene_lid,
+    "cabinet": _scene_cabinet,
+    "chain": _scene_chain,
+    "free": _scene_free,
+    "static": _scene_static,
+}
+
+
+def list_scenes() -> list[str]:
+    """Names of the synthetic scenes."""
+    return list(_SCENES)
+
+
+def get_scene(name: str) -> SceneSpec:
+    """The scene definition of a name.
+
+    Raises:
+        UsageError: unknown scene (the message lists the known ones).
+    """
+    from omip_py.errors import UsageError
+
+    try:
+        return _SCENES[name]()
+    except KeyError:
+        raise UsageError(
+            f"unknown scene {name!r}; the scenes are: {', '.join(_SCENES)}"
+        ) from None
