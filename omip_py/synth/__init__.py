@@ -1,14 +1,16 @@
 """Synthetic articulated RGB-D scenes with exact ground truth.
 
 ``list_scenes()`` names the scenes, ``scene_truth(name, options)`` gives their analytic
-ground truth and ``point_tracks(name, options)`` ideal 3D point tracks. Ground truth lives beside
-a recording in ``<recording>.truth/`` (see ``omip_py.synth.truth``); ``load_truth(recording)``
-reads it.
+ground truth, ``point_tracks(name, options)`` ideal 3D point tracks and
+``render_scene(name, options)`` the rendered RGB-D frames with their label images. Ground truth
+lives beside a recording in ``<recording>.truth/`` (see ``omip_py.synth.truth``);
+``load_truth(recording)`` reads it.
 """
 
 from __future__ import annotations
 
 from omip_py.synth.options import SynthOptions
+from omip_py.synth.render import FrameTruth, render_scene
 from omip_py.synth.scenes import list_scenes
 from omip_py.synth.tracks import PointTracks, point_tracks
 from omip_py.synth.truth import (
@@ -27,9 +29,11 @@ __all__ = [
     "SceneTruth",
     "JointTruth",
     "PointTracks",
+    "FrameTruth",
     "list_scenes",
     "scene_truth",
     "point_tracks",
+    "render_scene",
     "load_truth",
     "read_labels",
     "truth_dir",

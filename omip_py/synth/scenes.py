@@ -237,14 +237,15 @@ def _door_boxes(
     """Door panel 2 mm in front of a carcass front at y = 0.25, its handle, hinge point and axis."""
     panel = _box(x, (0.228, 0.248), z)
     zc = (z[0] + z[1]) / 2.0
+    # The hinge runs along the panel's front edge on the hinge side: turning about it swings the
+    # free edge out while the back edge clears the carcass.
     if hinge_left:
         hx = x[1] - 0.06
         handle = _box((hx - 0.012, hx + 0.012), (0.205, 0.228), (zc - 0.09, zc + 0.09))
-        # The hinge is on the panel's back left edge; turning about -z swings the free edge out.
-        return panel, handle, (x[0], 0.248, zc), (0.0, 0.0, -1.0), (hx, 0.205, zc)
+        return panel, handle, (x[0], 0.228, zc), (0.0, 0.0, -1.0), (hx, 0.205, zc)
     hx = x[0] + 0.06
     handle = _box((hx - 0.012, hx + 0.012), (0.205, 0.228), (zc - 0.09, zc + 0.09))
-    return panel, handle, (x[1], 0.248, zc), (0.0, 0.0, 1.0), (hx, 0.205, zc)
+    return panel, handle, (x[1], 0.228, zc), (0.0, 0.0, 1.0), (hx, 0.205, zc)
 
 
 def _scene_door() -> SceneSpec:
@@ -260,7 +261,7 @@ def _scene_door() -> SceneSpec:
             PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, profile),
                      handle=grip),
         ),
-        eye=(0.25, -0.85, 1.35),
+        eye=(0.45, -1.0, 1.35),
         target=(0.0, 0.3, 0.55),
         hand_boxes=_HAND,
     )
@@ -278,8 +279,8 @@ def _lid_boxes(
     lid = _box((x[0] - 0.01, x[1] + 0.01), (y[0] - 0.01, y[1]), (z0 + 0.002, z1))
     handle = _box((xc - 0.05, xc + 0.05), (y[0] - 0.028, y[0] - 0.01), (z0 + 0.006, z1 - 0.004))
     grip = (xc, y[0] - 0.028, (z0 + z1) / 2.0)
-    # Turning about -x through the back bottom edge lifts the front edge.
-    return lid, handle, (xc, y[1], z0 + 0.002), (-1.0, 0.0, 0.0), grip
+    # Turning about -x through the back top edge lifts the front edge.
+    return lid, handle, (xc, y[1], z1), (-1.0, 0.0, 0.0), grip
 
 
 def _scene_lid() -> SceneSpec:
@@ -324,8 +325,8 @@ def _scene_cabinet() -> SceneSpec:
             PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, door_profile),
                      handle=grip),
         ),
-        eye=(0.3, -0.8, 1.3),
-        target=(0.0, 0.3, 0.45),
+        eye=(0.45, -0.95, 1.3),
+        target=(0.0, 0.3, 0.4),
         hand_boxes=_HAND,
     )
 
@@ -336,8 +337,8 @@ def _scene_static() -> SceneSpec:
         "static",
         "the cabinet, nothing moves",
         (PartSpec("static", _ROOM + (carcass, drawer, dhandle, panel, handle)),),
-        eye=(0.3, -0.8, 1.3),
-        target=(0.0, 0.3, 0.45),
+        eye=(0.45, -0.95, 1.3),
+        target=(0.0, 0.3, 0.4),
         hand_boxes=_HAND,
     )
 

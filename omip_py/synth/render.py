@@ -1,0 +1,327 @@
+"""RGB-D rendering of the synthetic scenes by ray casting (open3d RaycastingScene, CPU only).
+
+Each frame the scene's boxes are posed in the current camera frame and one ray per pixel is cast
+through the pixel's centre, ``((u - cx) / fx, (v - cy) / fy, 1)`` (OpenCV convention, so
+``CameraIntrinsics.backproject`` of a pixel and its depth gives the hit point exactly; the hit
+distance along that ray is the depth z itself). Colour comes from a band-limited, tileable noise
+texture mapped onto every face at a fixed scale in the face's own coordinates (one ``cv2.remap`` per
+frame from the hit's triangle and barycentric coordinates), so the texture moves exactly with its
+part and has corners for Shi-Tomasi at every scale from 1 to 10 cm; faces are shaded by a fixed
+light so that turning parts change brightness as real ones do.
+
+'kinect' noise: depth noise sigma = 1.5e-3 z^2 m, millimetre quantisation, holes at depth edges,
+at grazing angles and at random, depth outside [min_range_m, max_range_m] invalid; Gaussian colour
+noise. Every random draw comes from a generator seeded by (seed, frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from omip_py.estimator import Frame
+from omip_py.synth.kinematics import SceneMotion, scene_motion
+from omip_py.synth.options import SynthOptions
+from omip_py.synth.scenes import Box, SceneSpec, get_scene
+from omip_py.synth.truth import NO_LABEL, OCCLUDER_LABEL, SceneTruth, truth_from_motion
+
+__all__ = ["FrameTruth", "Renderer", "render_scene"]
+
+#: Texture scale: metres per texel.
+TEXEL_M = 0.0025
+#: Texture tile size in texels (the pattern repeats every TILE * TEXEL_M = 2.56 m).
+TILE = 1024
+#: Depth noise of a structured-light sensor: sigma = DEPTH_SIGMA_Z2 * z^2 (m).
+DEPTH_SIGMA_Z2 = 1.5e-3
+#: Relative depth jump between neighbouring pixels that counts as a depth edge.
+EDGE_JUMP = 0.03
+#: Cosine of the incidence angle below which the sensor returns no depth.
+GRAZING_COS = 0.12
+#: Standard deviation of the colour noise (levels of 255).
+COLOR_SIGMA = 2.5
+
+_PART_TINTS = np.array(
+    [
+        [0.95, 0.92, 0.85],  # static: warm grey
+        [0.55, 0.75, 1.00],  # blue
+        [1.00, 0.70, 0.45],  # orange
+        [0.60, 1.00, 0.60],  # green
+        [1.00, 0.60, 0.85],  # pink
+    ]
+)
+_HAND_TINT = np.array([1.0, 0.78, 0.62])
+_LIGHT_W = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Ground truth of one rendered frame.
+
+    Attributes:
+        index: frame index.
+        labels: (H, W) int16: part index, ``NO_LABEL`` (-1) where no surface was hit,
+            ``OCCLUDER_LABEL`` (-2) on the hand.
+        depth: (H, W) float32 exact depth (m) before noise, NaN where no surface was hit.
+    """
+
+    index: int
+    labels: np.ndarray
+    depth: np.ndarray
+
+
+@lru_cache(maxsize=4)
+def _texture(seed: int) -> np.ndarray:
+    """A tileable grey texture (TILE, TILE) float32 in [0, 1] with corners at 1-10 cm scales."""
+    rng = np.random.default_rng([seed, 6])
+    f = np.fft.fftfreq(TILE)
+    r = np.hypot(f[:, None], f[None, :])
+    # Band-limited 1/f noise: wavelengths from 8 texels (2 cm) up to the tile.
+    amp = np.where((r > 0) & (r < 1.0 / 8.0), 1.0 / np.maximum(r, 1e-6), 0.0)
+    amp *= np.exp(-((r * 8.0) ** 4))
+    spec = amp * np.exp(2j * np.pi * rng.random((TILE, TILE)))
+    noise = np.real(np.fft.ifft2(spec))
+    noise = (noise - noise.mean()) / noise.std()
+    return (0.5 + 0.5 * np.tanh(1.3 * noise)).astype(np.float32)
+
+
+def _box_faces(box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """24 vertices (24, 3), 12 triangles (12, 3) and per-vertex face coordinates (24, 2) in m."""
+    c, h = box.center, box.half
+    verts, tris, coords = [], [], []
+    for axis in range(3):
+        a, b = [i for i in range(3) if i != axis]
+        for sign in (-1.0, 1.0):
+            base = len(verts)
+            corners = [(-1, -1), (1, -1), (1, 1), (-1, 1)]
+            for sa, sb in corners:
+                p = np.empty(3)
+                p[axis] = sign
+                p[a], p[b] = sa, sb
+                verts.append(c + p * h)
+                coords.append([(sa + 1) * h[a], (sb + 1) * h[b]])
+            # Outward winding: the normal of (v0, v1, v2) must point along sign * e_axis.
+            n = np.cross(verts[base + 1] - verts[base], verts[base + 2] - verts[base])
+            if n[axis] * sign > 0:
+                tris += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+            else:
+                tris += [[base, base + 2, base + 1], [base, base + 3, base + 2]]
+    return np.array(verts), np.array(tris), np.array(coords)
+
+
+class Renderer:
+    """Renders one scene frame by frame; holds the mesh, texture and rays.
+
+    Args:
+        scene: the scene.
+        options: the rendering options.
+        motion: the scene's motion at the frames of ``options`` (computed if None).
+    """
+
+    def __init__(self, scene: SceneSpec, options: SynthOptions, motion: SceneMotion | None = None):
+        import open3d as o3d
+
+        self._o3d = o3d
+        self.scene = scene
+        self.options = options
+        self.motion = motion or scene_motion(scene, options)
+        self.texture = _texture(options.seed)
+        rng = np.random.default_rng([options.seed, 7])
+        verts, tris, tex, owner, tint = [], [], [], [], []
+        boxes = [(i, b) for i, p in enumerate(scene.parts) for b in p.boxes]
+        boxes += [(OCCLUDER_LABEL, b) for b in scene.hand_boxes]
+        for lab, box in boxes:
+            v, t, uv = _box_faces(box)
+            # Each face gets its own random place in the tile, so faces do not look alike.
+            offsets = np.repeat(rng.uniform(0, TILE, (6, 2)), 4, axis=0)
+            tris.append(t + sum(len(x) for x in verts))
+            verts.append(v)
+            tex.append(uv / TEXEL_M + offsets)
+            owner.append(np.full(len(t), lab))
+            shade = rng.uniform(0.85, 1.15, (6, 1))
+            base = _HAND_TINT if lab == OCCLUDER_LABEL else _PART_TINTS[lab % len(_PART_TINTS)]
+            tint.append(np.repeat(base[None] * shade, 2, axis=0))
+        self.vertices = np.concatenate(verts)  # (V, 3) at rest, in W (hand: in its frame)
+        self.triangles = np.concatenate(tris).astype(np.uint32)  # (T, 3)
+        self.tex = np.concatenate(tex).astype(np.float32)  # (V, 2) texel coordinates
+        self.tri_owner = np.concatenate(owner).astype(np.int16)  # (T,)
+        self.tri_tint = np.concatenate(tint).astype(np.float32)  # (T, 3)
+        self.vertex_owner = np.zeros(len(self.vertices), dtype=np.int64)
+        self.vertex_owner[self.triangles.reshape(-1)] = np.repeat(self.tri_owner, 3)
+        # Texel coordinates of each triangle's corners, for interpolation at the hits.
+        # Per-triangle table (T + 1, 12), the last row for "no hit": texel coordinates of corner 0
+        # and the edges to corners 1 and 2, colour, normal (filled per frame).
+        t_tex = self.tex[self.triangles]
+        table = np.zeros((len(self.triangles) + 1, 12), np.float32)
+        table[:-1, 0:2] = t_tex[:, 0]
+        table[:-1, 2:4] = t_tex[:, 1] - t_tex[:, 0]
+        table[:-1, 4:6] = t_tex[:, 2] - t_tex[:, 0]
+        table[:-1, 6:9] = self.tri_tint
+        table[-1, 6:9] = 30.0 / 240.0
+        self._table = table
+        self._noise = _NoisePool(options.height * options.width * 3, options.seed)
+        W, H = options.width, options.height
+        u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+        rays = np.zeros((H, W, 6), dtype=np.float32)
+        rays[..., 3] = (u - options.cx) / options.fx
+        rays[..., 4] = (v - options.cy) / options.fy
+        rays[..., 5] = 1.0
+        self._rays = o3d.core.Tensor(rays)
+        self._ray_units = rays[..., 3:] / np.linalg.norm(rays[..., 3:], axis=2, keepdims=True)
+        self._T_ck_w = np.linalg.inv(self.motion.T_w_ck)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.motion.timeline.stamps)
+
+    def truth(self) -> SceneTruth:
+        """The scene's ground truth for these options."""
+        return truth_from_motion(self.scene, self.options, self.motion)
+
+    def _posed_mesh(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices (V, 3) in camera k and the indices of the triangles present."""
+        m = self.motion
+        poses = np.empty((len(self.scene.parts) + 1, 4, 4))
+        poses[:-1] = self._T_ck_w[k][None] @ m.T_w_part[:, k]
+        poses[-1] = self._T_ck_w[k] @ m.T_w_hand[k]
+        idx = np.where(self.vertex_owner == OCCLUDER_LABEL, len(poses) - 1, self.vertex_owner)
+        P = poses[idx]
+        v = np.einsum("vij,vj->vi", P[:, :3, :3], self.vertices) + P[:, :3, 3]
+        keep = np.ones(len(self.triangles), dtype=bool)
+        if not m.hand_present[k]:
+            keep = self.tri_owner != OCCLUDER_LABEL
+        return v, np.nonzero(keep)[0]
+
+    def render(self, k: int) -> tuple[Frame, FrameTruth]:
+        """Render frame k: the Frame and its FrameTruth."""
+        import cv2
+
+        o3d = self._o3d
+        opts = self.options
+        verts, tri_idx = self._posed_mesh(k)
+        rc = o3d.t.geometry.RaycastingScene()
+        rc.add_triangles(
+            o3d.core.Tensor(verts.astype(np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(self.triangles[tri_idx])),
+        )
+        hit = rc.cast_rays(self._rays)
+        z = hit["t_hit"].numpy()
+        prim = hit["primitive_ids"].numpy()
+        bary = hit["primitive_uvs"].numpy()
+        valid = np.isfinite(z)
+        # One extra row at the end of every per-triangle table stands for "no hit".
+        tri_idx = np.append(tri_idx, len(self.triangles))
+        tri = tri_idx[np.minimum(prim, len(tri_idx) - 1)]
+
+        # Per-triangle normals in camera k give the shading and the incidence angle.
+        tv = verts[self.triangles]
+        n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        light_ck = self._T_ck_w[k][:3, :3] @ _LIGHT_W
+        shade = 0.55 + 0.45 * np.clip(n @ light_ck, 0.0, 1.0)
+        table = self._table.copy()
+        table[:-1, 6:9] *= shade[:, None]
+        table[:-1, 9:12] = n
+        # One gather of everything a pixel needs from its triangle.
+        g = np.take(table, tri, axis=0)
+        b0, b1 = bary[..., 0:1], bary[..., 1:2]
+        tx = g[..., 0:2] + b0 * g[..., 2:4] + b1 * g[..., 4:6]
+        grey = cv2.remap(self.texture, tx[..., 0], tx[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_WRAP)
+        rgb = (40.0 + 200.0 * grey)[..., None] * g[..., 6:9]
+        labels = np.append(self.tri_owner, np.int16(NO_LABEL))[tri]
+        depth_true = np.where(valid, z, np.float32(np.nan))
+
+        if opts.noise == "kinect":
+            rng = np.random.default_rng([opts.seed, 5, k])
+            d = self._ray_units
+            cos_inc = np.abs(g[..., 9] * d[..., 0] + g[..., 10] * d[..., 1]
+                             + g[..., 11] * d[..., 2])
+            depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
+            rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
+        else:
+            depth = depth_true.copy()
+        rgb8 = np.clip(rgb + 0.5, 0, 255).astype(np.uint8)
+        frame = Frame(
+            index=k,
+            stamp=float(self.motion.timeline.stamps[k]),
+            rgb=rgb8,
+            depth=depth,
+            intrinsics=opts.intrinsics,
+            T_world_camera=self.motion.T_c0_ck[k],
+        )
+        return frame, FrameTruth(k, labels, depth_true)
+
+    def __iter__(self) -> Iterator[tuple[Frame, FrameTruth]]:
+        for k in range(self.n_frames):
+            yield self.render(k)
+
+
+class _NoisePool:
+    """Pre-drawn Gaussian and uniform numbers; each frame reads them from a seeded random offset.
+
+    Drawing 1.2 million fresh numbers a frame costs more than the ray casting; a pool twice the
+    size of a frame read at a random offset gives noise that no estimator can tell from fresh.
+    """
+
+    def __init__(self, size: int, seed: int):
+        rng = np.random.default_rng([seed, 8])
+        self._gauss = rng.standard_normal(2 * size, dtype=np.float32)
+        self._unif = rng.random(2 * size, dtype=np.float32)
+
+    def _take(self, pool: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator):
+        n = int(np.prod(shape))
+        start = int(rng.integers(0, len(pool) - n + 1))
+        return pool[start:start + n].reshape(shape)
+
+    def normal(self, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+        return self._take(self._gauss, shape, rng)
+
+    def uniform(self, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+        return self._take(self._unif, shape, rng)
+
+
+def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: _NoisePool,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Structured-light depth (H, W) float32 from exact depth (NaN where no hit)."""
+    import cv2
+
+    zf = np.nan_to_num(z, nan=0.0)
+    noise = pool.normal(z.shape, rng) * np.float32(DEPTH_SIGMA_Z2)
+    out = np.rint((zf + noise * zf * zf) * 1000.0) / np.float32(1000.0)
+    # Depth edges: a neighbour more than EDGE_JUMP * z away (or no surface); dilated by a pixel.
+    big = np.where(np.isfinite(z), z, 1e3).astype(np.float32)
+    zmax = cv2.dilate(big, np.ones((3, 3), np.uint8))
+    zmin = cv2.erode(big, np.ones((3, 3), np.uint8))
+    edge = ((zmax - zmin) > EDGE_JUMP * zmin).astype(np.uint8)
+    edge = cv2.dilate(edge, np.ones((3, 3), np.uint8)).astype(bool)
+    draw = pool.uniform(z.shape, rng)
+    holes = edge & (draw < 0.85)
+    # Grazing surfaces return nothing; nearly grazing ones are patchy.
+    holes |= cos_inc < GRAZING_COS
+    holes |= (cos_inc < 2 * GRAZING_COS) & (draw < 0.5)
+    holes |= draw > 0.997
+    holes |= ~np.isfinite(z) | (out < opts.min_range_m) | (out > opts.max_range_m)
+    out[holes] = np.nan
+    return out.astype(np.float32)
+
+
+def render_scene(name: str, options: SynthOptions | None = None
+                 ) -> Iterator[tuple[Frame, FrameTruth]]:
+    """Render a synthetic scene frame by frame.
+
+    Args:
+        name: one of ``list_scenes()``.
+        options: rendering options; defaults if None.
+
+    Returns:
+        An iterator of (Frame, FrameTruth), one per frame. ``Frame.T_world_camera`` is the true
+        camera pose ``T_c0_ck`` (the identity throughout for a static camera).
+
+    Raises:
+        UsageError: unknown scene.
+    """
+    options = options or SynthOptions()
+    return iter(Renderer(get_scene(name), options))
