@@ -1,4 +1,4 @@
-"""The package installs as omip_py with levels/ and models/ mapped into it, editable and as a wheel."""
+"""omip_py installs with levels/ and models/ mapped into it, editable and as a wheel."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ def test_editable_install_maps_levels_and_models():
     import omip_py.models.se3
 
     assert Path(omip_py.models.se3.__file__).resolve().parent == ROOT / "models"
-    assert Path(omip_py.levels.segmentation.__file__).resolve().parent == ROOT / "levels" / "segmentation"
+    seg_dir = Path(omip_py.levels.segmentation.__file__).resolve().parent
+    assert seg_dir == ROOT / "levels" / "segmentation"
 
 
 def test_wheel_contains_mapped_packages_and_imports(tmp_path):
@@ -32,7 +33,8 @@ def test_wheel_contains_mapped_packages_and_imports(tmp_path):
     assert not any(n.startswith(("models/", "levels/")) for n in names)
     target = tmp_path / "site"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+         "--target", str(target), str(wheel)],
         check=True,
     )
     out = subprocess.run(
