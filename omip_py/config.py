@@ -105,6 +105,9 @@ class PipelineConfig:
     """Feed level 3's kinematic predictions down to level 2 (off only for ablations)."""
     use_feature_prediction: bool = True
     """Feed level 2's feature predictions down to level 1 (off only for ablations)."""
+    use_tf: bool = True
+    """Take the camera pose from the recording's TF when it has one (else it is estimated from
+    the static environment)."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,387 @@
+"""The per-frame loop that wires the three levels: predictions go down, measurements go up.
+
+One frame, in order (DESIGN.md): level 1 tracks features into frame t from the feature predictions
+made at t-1; level 2 corrects every body with them, the kinematic prediction of level 3 made at t-1
+being one of its motion hypotheses; level 3 corrects every joint filter with the new body poses and
+predicts the body poses of t+1; level 2 predicts the features of t+1. The loop is synchronous and
+deterministic.
+
+Three ways in:
+- ``Tracker``: frames one at a time (a live camera);
+- ``iter_estimates(path)``: the per-frame estimates of a recording;
+- ``run(path)``: the final ``Result`` of a recording, optionally written to an output folder.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from omip_py.config import Config, config_to_dict
+from omip_py.estimator import (
+    BodyPrediction,
+    BodySet,
+    BodyState,
+    CameraIntrinsics,
+    FeaturePrediction,
+    FeatureSet,
+    Frame,
+    JointSet,
+    JointState,
+)
+from omip_py.models import se3
+
+__all__ = ["FrameEstimate", "Result", "Tracker", "iter_estimates", "run"]
+
+LEVELS = ("features", "rigid_bodies", "joints")
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """Everything estimated at one frame.
+
+    Attributes:
+        frame_index, stamp: the frame.
+        camera_pose: ``T_c0_ck`` (4, 4), the camera in camera0.
+        features: level 1's features (camera frame k).
+        bodies: level 2's bodies (camera0).
+        joints: level 3's joints and tree (camera0, online estimates).
+        level_ms: wall-clock milliseconds spent in each level for this frame.
+    """
+
+    frame_index: int
+    stamp: float
+    camera_pose: np.ndarray
+    features: FeatureSet
+    bodies: BodySet
+    joints: JointSet
+    level_ms: dict[str, float]
+
+    def joint(self, parent: int, child: int) -> JointState | None:
+        """The joint of a pair, or None when the pair was not evaluated."""
+        return _find_joint(self.joints.joints, parent, child)
+
+
+@dataclass
+class Result:
+    """The final estimate of a run (what result.json holds).
+
+    Attributes:
+        input: the input as given.
+        complete: False when the recording ended in a truncated tail or the run was interrupted.
+        frames_processed: number of frames the loop processed.
+        camera_pose: ``T_c0_ck`` at the last frame.
+        bodies: the bodies alive at the last frame, static first.
+        joints: every evaluated pair, batch-refined where refinement ran.
+        online_joints: the same pairs as the online filters estimate them.
+        tree_edges: (parent, child) edges of the kinematic tree.
+        warnings: every warning of the run (reader and pipeline).
+        config: the configuration used.
+        timing: wall_s, fps and per_level_ms.
+        first_frames: body id -> frame index of the start of its trajectory.
+        last_frame: the index of the last processed frame.
+    """
+
+    input: str
+    complete: bool
+    frames_processed: int
+    camera_pose: np.ndarray
+    bodies: list[BodyState]
+    joints: list[JointState]
+    online_joints: list[JointState]
+    tree_edges: list[tuple[int, int]]
+    warnings: list[str]
+    config: Config
+    timing: dict[str, Any]
+    last_frame: int = -1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def joint(self, parent: int, child: int) -> JointState | None:
+        """The reported joint of a pair, or None."""
+        return _find_joint(self.joints, parent, child)
+
+    def tree_joints(self) -> list[JointState]:
+        """The joints on the edges of the kinematic tree."""
+        return [j for j in self.joints if j.in_tree]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result.json document (schema omip-py/result/1)."""
+        from omip_py import __version__
+        from omip_py.output.result import body_to_dict, joint_to_dict, result_document
+
+        online = {(j.parent, j.child): j for j in self.online_joints}
+        return result_document(
+            input_path=self.input,
+            complete=self.complete,
+            frames_processed=self.frames_processed,
+            frame="camera0",
+            camera_pose=self.camera_pose,
+            warnings=self.warnings,
+            version=__version__,
+            config=config_to_dict(self.config),
+            seed=self.config.rigid_bodies.seed,
+            bodies=[body_to_dict(b, self.last_frame) for b in self.bodies],
+            joints=[joint_to_dict(j, online.get((j.parent, j.child))) for j in self.joints],
+            tree_root=0 if self.bodies else None,
+            tree_edges=self.tree_edges,
+            timing=self.timing,
+            **self.extra,
+        )
+
+
+def _find_joint(joints: Iterable[JointState], parent: int, child: int) -> JointState | None:
+    for j in joints:
+        if (j.parent, j.child) == (parent, child):
+            return j
+    return None
+
+
+class Tracker:
+    """The whole estimator, fed one frame at a time.
+
+    Example::
+
+        tracker = Tracker()
+        for rgb, depth, stamp in camera:
+            est = tracker.update(rgb, depth, intrinsics, stamp)
+            print([(j.parent, j.child, j.type) for j in est.joints.joints if j.in_tree])
+        result = tracker.finish()
+    """
+
+    def __init__(self, config: Config | None = None) -> None:
+        from omip_py.levels.features import FeatureTracker
+        from omip_py.levels.joints import JointLevel
+        from omip_py.levels.rigid_bodies import RigidBodyLevel
+
+        self.config = config or Config()
+        pc = self.config.pipeline
+        self.features = FeatureTracker(self.config.features)
+        self.rigid_bodies = RigidBodyLevel(
+            self.config.rigid_bodies, self.config.segmentation, static_camera=pc.static_camera
+        )
+        self.joints = JointLevel(self.config.joints)
+        self._feature_prediction: FeaturePrediction | None = None
+        self._body_prediction: BodyPrediction | None = None
+        self._T_w_c0: np.ndarray | None = None
+        self._last_stamp: float | None = None
+        self._dt = 1.0 / 30.0
+        self.frames_processed = 0
+        self.level_ms_total = dict.fromkeys(LEVELS, 0.0)
+        self.last: FrameEstimate | None = None
+        self.last_frame: Frame | None = None
+        self.warnings: list[str] = []
+
+    def update(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        stamp: float,
+        T_world_camera: np.ndarray | None = None,
+    ) -> FrameEstimate:
+        """Process one live frame (colour (H, W, 3) RGB uint8, depth (H, W) metres, NaN invalid)."""
+        depth = np.asarray(depth, dtype=np.float32)
+        frame = Frame(self.frames_processed, float(stamp), np.asarray(rgb), depth, intrinsics,
+                      T_world_camera)
+        return self.step(frame)
+
+    def _camera_pose(self, frame: Frame) -> np.ndarray | None:
+        pc = self.config.pipeline
+        if pc.static_camera:
+            return np.eye(4)
+        if frame.T_world_camera is None or not pc.use_tf:
+            return None
+        if self._T_w_c0 is None:
+            self._T_w_c0 = np.asarray(frame.T_world_camera, dtype=float)
+        return se3.inverse(self._T_w_c0) @ np.asarray(frame.T_world_camera, dtype=float)
+
+    def step(self, frame: Frame) -> FrameEstimate:
+        """Process one frame through the three levels and return the estimates at it."""
+        pc = self.config.pipeline
+        ms: dict[str, float] = {}
+        if self._last_stamp is not None and frame.stamp > self._last_stamp:
+            self._dt = frame.stamp - self._last_stamp
+
+        t0 = time.perf_counter()
+        feat_pred = self._feature_prediction if pc.use_feature_prediction else None
+        features = self.features.correct(frame, feat_pred)
+        t1 = time.perf_counter()
+        body_pred = self._body_prediction if pc.use_joint_prediction else None
+        bodies = self.rigid_bodies.correct(features, body_pred, self._camera_pose(frame))
+        t2 = time.perf_counter()
+        joints = self.joints.correct(bodies)
+        next_stamp = frame.stamp + self._dt
+        self._body_prediction = self.joints.predict(next_stamp)
+        t3 = time.perf_counter()
+        self._feature_prediction = self.rigid_bodies.predict(next_stamp)
+        t4 = time.perf_counter()
+
+        ms["features"] = 1e3 * (t1 - t0)
+        ms["rigid_bodies"] = 1e3 * ((t2 - t1) + (t4 - t3))
+        ms["joints"] = 1e3 * (t3 - t2)
+        for k, v in ms.items():
+            self.level_ms_total[k] += v
+        self._last_stamp = frame.stamp
+        self.frames_processed += 1
+        self.last_frame = frame
+        self.last = FrameEstimate(frame.index, frame.stamp, bodies.T_c0_ck, features, bodies,
+                                  joints, ms)
+        return self.last
+
+    def finish(
+        self,
+        *,
+        refine: bool | None = None,
+        input_path: str = "<live>",
+        complete: bool = True,
+        wall_s: float | None = None,
+        warnings: Iterable[str] = (),
+    ) -> Result:
+        """The final result: batch refinement of the tree joints (unless off) and the summary."""
+        online = list(self.joints.online_joints().joints) if self.last else []
+        do_refine = self.config.joints.refine if refine is None else refine
+        joints = list(self.joints.refine().joints) if (self.last and do_refine) else online
+        n = max(self.frames_processed, 1)
+        per_level = {k: round(v / n, 3) for k, v in self.level_ms_total.items()}
+        wall = float(wall_s) if wall_s is not None else sum(self.level_ms_total.values()) / 1e3
+        last = self.last
+        return Result(
+            input=input_path,
+            complete=complete,
+            frames_processed=self.frames_processed,
+            camera_pose=last.camera_pose if last else np.eye(4),
+            bodies=list(last.bodies.bodies) if last else [],
+            joints=joints,
+            online_joints=online,
+            tree_edges=list(last.joints.tree_edges) if last else [],
+            warnings=[*warnings, *self.warnings],
+            config=self.config,
+            timing={
+                "wall_s": round(wall, 3),
+                "fps": round(self.frames_processed / wall, 2) if wall > 0 else None,
+                "per_level_ms": per_level,
+            },
+            last_frame=last.frame_index if last else -1,
+        )
+
+
+def iter_estimates(
+    path: str | Path | None = None,
+    config: Config | None = None,
+    *,
+    recording: Any = None,
+    start: float | None = None,
+    duration: float | None = None,
+    max_frames: int | None = None,
+    **reader_options: Any,
+) -> Iterator[FrameEstimate]:
+    """The per-frame estimates of a recording, frame by frame.
+
+    Args:
+        path: a recording (see ``omip_py.io.open_recording``); ignored when ``recording`` is given.
+        config: the configuration (defaults when None).
+        recording: an already opened recording.
+        start, duration, max_frames: the part of the recording to process.
+        reader_options: passed to ``open_recording`` (topics, intrinsics).
+
+    Raises:
+        InputError: the recording is unreadable or unsuitable.
+    """
+    tracker = Tracker(config)
+    if recording is not None:
+        for frame in recording.frames(start=start, duration=duration, max_frames=max_frames):
+            yield tracker.step(frame)
+        return
+    from omip_py.io import open_recording
+
+    with open_recording(path, **reader_options) as rec:
+        for frame in rec.frames(start=start, duration=duration, max_frames=max_frames):
+            yield tracker.step(frame)
+
+
+def run(
+    path: str | Path | None = None,
+    config: Config | None = None,
+    *,
+    out_dir: str | Path | None = None,
+    plots: bool = True,
+    refine: bool | None = None,
+    start: float | None = None,
+    duration: float | None = None,
+    max_frames: int | None = None,
+    on_frame: Callable[[FrameEstimate], None] | None = None,
+    **reader_options: Any,
+) -> Result:
+    """Estimate bodies, joints and the kinematic tree of a recording.
+
+    Args:
+        path: a ROS1 bag, a ROS2 bag folder/.mcap/.db3 or a TUM folder; None for the bundled sample.
+        config: the configuration (defaults when None).
+        out_dir: when given, result.json, timeline.jsonl, features.csv, model.urdf and the plots
+            are written there (atomically; partial and marked incomplete on interruption).
+        plots: write overlay.png and joints.png.
+        refine: batch-refine the tree joints (default: ``config.joints.refine``).
+        start, duration, max_frames: the part of the recording to process.
+        on_frame: called with every frame's estimate (progress display).
+        reader_options: topics and intrinsics for ``open_recording``.
+
+    Returns:
+        The final Result. A KeyboardInterrupt is re-raised after partial outputs are written.
+
+    Raises:
+        InputError: the recording is unreadable or unsuitable.
+    """
+    from omip_py.io import open_recording
+    from omip_py.output.writer import OutputWriter
+
+    if path is None:
+        path = sample_path()
+    config = config or Config()
+    t_start = time.perf_counter()
+    tracker = Tracker(config)
+    writer = OutputWriter(out_dir, plots=plots) if out_dir is not None else None
+    interrupted = False
+    with open_recording(path, **reader_options) as rec:
+        try:
+            for frame in rec.frames(start=start, duration=duration, max_frames=max_frames):
+                est = tracker.step(frame)
+                if writer:
+                    writer.add_frame(est)
+                if on_frame:
+                    on_frame(est)
+        except KeyboardInterrupt:
+            interrupted = True
+        complete = bool(rec.complete) and not interrupted
+        warnings = list(rec.warnings)
+    if interrupted:
+        warnings.append("interrupted: the results cover the frames processed before the stop")
+    result = tracker.finish(
+        refine=refine, input_path=str(path), complete=complete,
+        wall_s=time.perf_counter() - t_start, warnings=warnings,
+    )
+    if writer:
+        writer.finish(result, tracker)
+    if interrupted:
+        raise KeyboardInterrupt
+    return result
+
+
+def sample_path() -> Path:
+    """The sample recording bundled in data/ (a source checkout or an editable install)."""
+    from omip_py.errors import InputError
+
+    root = Path(__file__).resolve().parents[1] / "data" / "sample"
+    candidates = sorted(root.glob("*.bag")) + sorted(p for p in root.iterdir() if p.is_dir()) \
+        if root.is_dir() else []
+    for c in candidates:
+        if not c.name.endswith(".truth"):
+            return c
+    raise InputError(
+        f"the bundled sample recording is not in {root}; run from a source checkout of omip-py "
+        "or give a recording: omip-py run INPUT"
+    )
