@@ -180,3 +180,62 @@ def load_config(path: str | Path) -> Config:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file {path} is not valid TOML: {err}") from err
     return config_from_dict(data)
+
+
+def describe_fields() -> list[tuple[str, str, Any, str]]:
+    """Every setting as (table, name, default, meaning), read from the field docstrings above.
+
+    Used to document the configuration (README, ``omip-py run --print-config``).
+    """
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(inspect.getmodule(Config)))
+    docs: dict[tuple[str, str], str] = {}
+    for node in tree.body:
+        if not isinstance(node, ast.ClassDef):
+            continue
+        body = node.body
+        for stmt, nxt in zip(body, body[1:] + [None], strict=True):
+            if (
+                isinstance(stmt, ast.AnnAssign)
+                and isinstance(stmt.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(getattr(nxt, "value", None), ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
+                docs[(node.name, stmt.target.id)] = " ".join(nxt.value.value.split())
+    rows = []
+    for table in dataclasses.fields(Config):
+        cls = table.default_factory().__class__  # type: ignore[misc]
+        for f in dataclasses.fields(cls):
+            meaning = docs.get((cls.__name__, f.name), "")
+            rows.append((table.name, f.name, getattr(cls(), f.name), meaning))
+    return rows
+
+
+def config_toml(config: Config | None = None) -> str:
+    """A TOML file of every setting with its meaning as a comment (defaults when None)."""
+    config = config or Config()
+    values = config_to_dict(config)
+    lines: list[str] = []
+    current = None
+    for table, name, _default, meaning in describe_fields():
+        if table != current:
+            lines.append(f"\n[{table}]")
+            current = table
+        value = values[table][name]
+        lines.append(f"# {meaning}")
+        if value is None:
+            lines.append(f"# {name} = (not set)")
+            continue
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, str):
+            text = f'"{value}"'
+        elif isinstance(value, (list, tuple)):
+            text = "[" + ", ".join(str(v) for v in value) + "]"
+        else:
+            text = repr(value)
+        lines.append(f"{name} = {text}")
+    return "\n".join(lines).lstrip() + "\n"
