@@ -33,7 +33,9 @@ def axis_error_deg(axis_est: np.ndarray, axis_true: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, 0.0, 1.0))))
 
 
-def nearest_point_on_line(point: np.ndarray, line_point: np.ndarray, axis: np.ndarray) -> np.ndarray:
+def nearest_point_on_line(
+    point: np.ndarray, line_point: np.ndarray, axis: np.ndarray
+) -> np.ndarray:
     """The point (3,) of the line (line_point, axis) nearest ``point``."""
     a = np.asarray(axis, float) / np.linalg.norm(axis)
     p0 = np.asarray(line_point, float)
