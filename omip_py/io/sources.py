@@ -1,0 +1,301 @@
+"""Message sources of bags: rosbags' AnyReader, and a sequential scan of unindexed ROS1 bags.
+
+A source lists its topics and yields deserialised messages in log-time order (file order for the
+scan). An error met while reading stops the stream: the source is then marked incomplete and
+the reason is kept in ``warnings``; the messages read up to there remain usable.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omip_py.errors import InputError
+
+__all__ = ["TopicMeta", "BagSource", "open_bag_source"]
+
+
+@dataclass
+class TopicMeta:
+    """One topic of a bag.
+
+    Attributes:
+        name: topic name.
+        msgtype: ROS2-style message type, e.g. ``sensor_msgs/msg/Image``.
+        count: number of messages (of the readable part for a scanned bag).
+    """
+
+    name: str
+    msgtype: str
+    count: int
+
+
+class BagSource:
+    """A readable bag: topics, time span, messages."""
+
+    kind: str = "bag"
+
+    def __init__(self) -> None:
+        self.topics: dict[str, TopicMeta] = {}
+        self.start_ns = 0
+        self.end_ns = 0
+        self.complete = True
+        self.warnings: list[str] = []
+
+    def messages(self, topics: set[str], start_ns: int | None = None
+                 ) -> Iterator[tuple[str, int, Any]]:
+        """Deserialised messages (topic, log time ns, message) of ``topics``."""
+        raise NotImplementedError
+
+    def first(self, topic: str, n: int = 1) -> list[Any]:
+        """The first ``n`` readable messages of ``topic`` (fewer when the topic has fewer)."""
+        out = []
+        for _, _, msg in self.messages({topic}):
+            out.append(msg)
+            if len(out) >= n:
+                break
+        return out
+
+    def close(self) -> None:
+        """Release the file."""
+
+    def _stop(self, path: Path, err: BaseException) -> None:
+        """Mark the stream incomplete after an unreadable part."""
+        if self.complete:
+            self.complete = False
+            self.warnings.append(
+                f"{path}: the recording is truncated or corrupt after this point ({err}); "
+                "the readable part before it is used"
+            )
+
+
+# Errors rosbags and sqlite raise on corrupt data while iterating.
+def _read_errors() -> tuple[type[BaseException], ...]:
+    import sqlite3
+
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as R1Error
+    from rosbags.rosbag2 import ReaderError as R2Error
+    from rosbags.serde import SerdeError
+
+    return (AnyReaderError, R1Error, R2Error, SerdeError, sqlite3.DatabaseError, struct.error,
+            EOFError, OSError, KeyError, ValueError, IndexError, AssertionError)
+
+
+class AnySource(BagSource):
+    """A bag opened by ``rosbags.highlevel.AnyReader`` (ROS1 indexed, ROS2 mcap/sqlite3)."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        from rosbags.highlevel import AnyReader
+
+        from omip_py.io.messages import typestore_for
+
+        self.path = path
+        self.kind = "ros1" if path.suffix == ".bag" else "ros2"
+        self._reader = AnyReader([path], default_typestore=typestore_for(False))
+        self._reader.open()
+        try:
+            self.start_ns = self._reader.start_time if self._reader.message_count else 0
+            self.end_ns = self._reader.end_time if self._reader.message_count else 0
+            for name, info in self._reader.topics.items():
+                self.topics[name] = TopicMeta(name, info.msgtype or "", info.msgcount)
+            self._conns: dict[str, list[Any]] = {}
+            for conn in self._reader.connections:
+                self._conns.setdefault(conn.topic, []).append(conn)
+        except BaseException:
+            self._reader.close()
+            raise
+
+    def messages(self, topics: set[str], start_ns: int | None = None
+                 ) -> Iterator[tuple[str, int, Any]]:
+        conns = [c for t in topics for c in self._conns.get(t, [])]
+        if not conns:
+            return
+        errors = _read_errors()
+        it = self._reader.messages(connections=conns, start=start_ns)
+        while True:
+            try:
+                conn, t_ns, raw = next(it)
+            except StopIteration:
+                return
+            except errors as err:
+                self._stop(self.path, err)
+                return
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+            except errors as err:
+                self.warnings.append(f"{self.path}: skipped an undecodable message on "
+                                     f"{conn.topic!r} ({err})")
+                continue
+            yield conn.topic, t_ns, msg
+
+    def close(self) -> None:
+        self._reader.close()
+
+
+class Ros1ScanSource(BagSource):
+    """A ROS1 bag without a usable index (recording killed, file cut short), read record by
+    record up to its first unreadable byte."""
+
+    kind = "ros1"
+
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__()
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+        self.path = path
+        self._conns: dict[int, tuple[str, str]] = {}
+        self.store = get_typestore(Stores.EMPTY)
+        counts: dict[str, int] = {}
+        first = last = None
+        for kind, payload in self._records(record_errors=False):
+            if kind == "conn":
+                cid, topic, msgtype, msgdef = payload
+                if cid not in self._conns:
+                    self._conns[cid] = (topic, msgtype)
+                    try:
+                        self.store.register(get_types_from_msg(msgdef, msgtype))
+                    except Exception as err:  # noqa: BLE001 - any bad definition is reported
+                        self.warnings.append(f"{path}: cannot parse the definition of "
+                                             f"{msgtype!r} on {topic!r} ({err})")
+            else:
+                cid, t_ns, _ = payload
+                if cid in self._conns:
+                    topic = self._conns[cid][0]
+                    counts[topic] = counts.get(topic, 0) + 1
+                    first = t_ns if first is None else min(first, t_ns)
+                    last = t_ns if last is None else max(last, t_ns)
+        if self._scan_error is not None:
+            self._stop(path, self._scan_error)
+        else:
+            self.complete = False
+            self.warnings.append(f"{path}: {reason}; read without its index (was the recording "
+                                 "interrupted?)")
+        for topic, msgtype in self._conns.values():
+            self.topics[topic] = TopicMeta(topic, msgtype, counts.get(topic, 0))
+        self.start_ns, self.end_ns = first or 0, (last or 0) + 1
+
+    def _records(self, record_errors: bool) -> Iterator[tuple[str, Any]]:
+        """Connection and message records in file order; stops at the first unreadable one."""
+        from rosbags.rosbag1.reader import Header, ReaderError, RecordType, decompressors
+
+        self._scan_error = None
+        errors = (ReaderError, struct.error, KeyError, ValueError, OSError, EOFError)
+        with self.path.open("rb") as bio:
+            bio.readline()
+            try:
+                Header.read(bio, RecordType.BAGHEADER)
+                bio.seek(_read_u32(bio), os.SEEK_CUR)
+                while True:
+                    pos = bio.tell()
+                    if not bio.read(1):
+                        return
+                    bio.seek(pos)
+                    header = Header.read(bio)
+                    op = header.get_uint8("op")
+                    size = _read_u32(bio)
+                    data = _read_exact(bio, size)
+                    if op == RecordType.CHUNK:
+                        decompress: Callable[[bytes], bytes] = decompressors[
+                            header.get_string("compression")]
+                        yield from self._chunk_records(decompress(data), Header, RecordType)
+                    elif op == RecordType.CONNECTION:
+                        yield "conn", _connection(header, data, Header)
+            except errors as err:
+                self._scan_error = err
+                return
+
+    @staticmethod
+    def _chunk_records(raw: bytes, Header: Any, RecordType: Any) -> Iterator[tuple[str, Any]]:
+        from io import BytesIO
+
+        bio = BytesIO(raw)
+        while bio.tell() < len(raw):
+            header = Header.read(bio)
+            op = header.get_uint8("op")
+            data = _read_exact(bio, _read_u32(bio))
+            if op == RecordType.CONNECTION:
+                yield "conn", _connection(header, data, Header)
+            elif op == RecordType.MSGDATA:
+                yield "msg", (header.get_uint32("conn"), header.get_time("time"), data)
+
+    def messages(self, topics: set[str], start_ns: int | None = None
+                 ) -> Iterator[tuple[str, int, Any]]:
+        for kind, payload in self._records(record_errors=True):
+            if kind != "msg":
+                continue
+            cid, t_ns, raw = payload
+            topic, msgtype = self._conns.get(cid, ("", ""))
+            if topic not in topics or (start_ns is not None and t_ns < start_ns):
+                continue
+            try:
+                msg = self.store.deserialize_ros1(raw, msgtype)
+            except Exception as err:  # noqa: BLE001 - corrupt payloads are skipped, reported
+                self.warnings.append(f"{self.path}: skipped an undecodable message on "
+                                     f"{topic!r} ({err})")
+                continue
+            yield topic, t_ns, msg
+
+
+def _read_u32(bio: Any) -> int:
+    return struct.unpack("<I", _read_exact(bio, 4))[0]
+
+
+def _read_exact(bio: Any, size: int) -> bytes:
+    data = bio.read(size)
+    if len(data) != size:
+        raise EOFError(f"record cut short: {len(data)} of {size} bytes")
+    return data
+
+
+def _connection(header: Any, data: bytes, Header: Any) -> tuple[int, str, str, str]:
+    from io import BytesIO
+
+    from rosbags.typesys.msg import normalize_msgtype
+
+    inner = Header.read(BytesIO(struct.pack("<I", len(data)) + data))
+    topic = header.get_string("topic")
+    if not topic.startswith("/"):
+        topic = "/" + topic
+    return (header.get_uint32("conn"), topic, normalize_msgtype(inner.get_string("type")),
+            inner.get_string("message_definition"))
+
+
+def open_bag_source(path: Path) -> BagSource:
+    """Open a ROS1 ``.bag``, a ROS2 bag folder, ``.mcap`` or ``.db3``.
+
+    Raises:
+        InputError: the file is not a readable bag (names the path and the reason).
+    """
+    from rosbags.highlevel import AnyReaderError
+
+    try:
+        return AnySource(path)
+    except (AnyReaderError, *_read_errors()) as err:
+        if path.suffix == ".bag" and _is_ros1(path):
+            try:
+                source = Ros1ScanSource(path, str(err))
+            except (OSError, EOFError, struct.error) as err2:
+                raise InputError(f"{path}: unreadable ROS1 bag ({err2})") from err2
+            if not source.topics:
+                raise InputError(
+                    f"{path}: no readable message in this ROS1 bag ({err})"
+                ) from err
+            return source
+        raise InputError(
+            f"{path}: not a readable bag ({err}). Expected a ROS1 .bag, a ROS2 bag folder "
+            "(with metadata.yaml), an .mcap or a .db3 file"
+        ) from err
+
+
+def _is_ros1(path: Path) -> bool:
+    try:
+        with path.open("rb") as f:
+            return f.read(13) == b"#ROSBAG V2.0\n"
+    except OSError:
+        return False

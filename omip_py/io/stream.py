@@ -1,0 +1,199 @@
+"""Pairing colour and depth messages by stamp in a bounded reorder buffer, and a small TF buffer.
+
+Messages arrive in log-time order while pairing uses header stamps, which may be out of order or
+repeated. Each stream keeps a sorted buffer; the oldest colour image is paired once ``reorder``
+newer colour images are buffered and the depth stream has moved past it, so memory stays bounded
+by the buffer size whatever the length of the recording.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PairCounts", "StampPairer", "TfBuffer"]
+
+
+@dataclass
+class PairCounts:
+    """What the pairer dropped or fixed, for the warnings of a recording."""
+
+    reordered: dict[str, int] = field(default_factory=lambda: {"colour": 0, "depth": 0})
+    duplicates: dict[str, int] = field(default_factory=lambda: {"colour": 0, "depth": 0})
+    late: dict[str, int] = field(default_factory=lambda: {"colour": 0, "depth": 0})
+    unpaired: dict[str, int] = field(default_factory=lambda: {"colour": 0, "depth": 0})
+
+    def warnings(self, tolerance: float) -> list[str]:
+        """One line per kind of event that happened."""
+        out = []
+        for stream in ("colour", "depth"):
+            if n := self.reordered[stream]:
+                out.append(f"{n} {stream} images arrived out of stamp order and were reordered")
+            if n := self.duplicates[stream]:
+                out.append(f"{n} {stream} images repeated an earlier stamp and were dropped")
+            if n := self.late[stream]:
+                out.append(f"{n} {stream} images arrived too far out of order to be reordered "
+                           "and were dropped")
+        if n := self.unpaired["colour"]:
+            out.append(f"{n} colour images had no depth image within {tolerance * 1e3:.0f} ms "
+                       "and were skipped")
+        return out
+
+
+class StampPairer:
+    """Pairs colour and depth items by nearest stamp within ``tolerance`` seconds.
+
+    Args:
+        tolerance: the largest stamp difference of a pair (s).
+        reorder: colour items held back so that late arrivals can still be sorted in.
+        capacity: the most items a buffer holds before the oldest is forced out.
+    """
+
+    def __init__(self, tolerance: float = 0.02, reorder: int = 5, capacity: int = 64) -> None:
+        self.tolerance = tolerance
+        self.reorder = reorder
+        self.capacity = capacity
+        self.counts = PairCounts()
+        self._buf: dict[str, list[tuple[float, int, Any]]] = {"colour": [], "depth": []}
+        self._last_in: dict[str, float] = {"colour": -np.inf, "depth": -np.inf}
+        self._done: dict[str, float] = {"colour": -np.inf, "depth": -np.inf}
+        self._seq = itertools.count()
+
+    def push(self, stream: str, stamp: float, item: Any) -> None:
+        """Add a colour or depth item (``stream`` is ``"colour"`` or ``"depth"``)."""
+        buf = self._buf[stream]
+        if stamp <= self._done[stream]:
+            key = "duplicates" if stamp == self._done[stream] else "late"
+            getattr(self.counts, key)[stream] += 1
+            return
+        i = bisect.bisect_left(buf, (stamp, -1))
+        if i < len(buf) and buf[i][0] == stamp:
+            self.counts.duplicates[stream] += 1
+            return
+        if stamp < self._last_in[stream]:
+            self.counts.reordered[stream] += 1
+        self._last_in[stream] = max(self._last_in[stream], stamp)
+        buf.insert(i, (stamp, next(self._seq), item))
+
+    def pop(self, final: bool = False) -> list[tuple[float, Any, float, Any]]:
+        """The pairs (colour stamp, colour item, depth stamp, depth item) now settled, oldest
+        first. With ``final`` everything left is settled (end of the recording)."""
+        colour, depth = self._buf["colour"], self._buf["depth"]
+        out = []
+        while len(depth) > self.capacity:
+            self._drop_depth(0)
+        while colour:
+            stamp = colour[0][0]
+            ready = final or len(colour) > self.capacity or (
+                len(colour) > self.reorder and depth and depth[-1][0] > stamp + self.tolerance
+            )
+            if not ready:
+                break
+            _, _, item = colour.pop(0)
+            self._done["colour"] = stamp
+            j = self._nearest(depth, stamp)
+            if j is None or abs(depth[j][0] - stamp) > self.tolerance or not self._mutual(
+                    colour, depth[j][0], stamp):
+                self.counts.unpaired["colour"] += 1
+                continue
+            d_stamp, _, d_item = depth[j]
+            for _ in range(j):
+                self._drop_depth(0)
+            depth.pop(0)
+            self._done["depth"] = d_stamp
+            out.append((stamp, item, d_stamp, d_item))
+        return out
+
+    def _drop_depth(self, i: int) -> None:
+        stamp = self._buf["depth"].pop(i)[0]
+        self._done["depth"] = max(self._done["depth"], stamp)
+        self.counts.unpaired["depth"] += 1
+
+    @staticmethod
+    def _nearest(buf: list[tuple[float, int, Any]], stamp: float) -> int | None:
+        if not buf:
+            return None
+        i = bisect.bisect_left(buf, (stamp, -1))
+        cands = [k for k in (i - 1, i) if 0 <= k < len(buf)]
+        return min(cands, key=lambda k: abs(buf[k][0] - stamp))
+
+    @staticmethod
+    def _mutual(colour: list[tuple[float, int, Any]], d_stamp: float, stamp: float) -> bool:
+        """True unless a later colour image is strictly nearer to that depth image."""
+        return not colour or abs(colour[0][0] - d_stamp) >= abs(stamp - d_stamp)
+
+
+class TfBuffer:
+    """Recent transforms of a TF tree; looks up a frame's pose in the tree's root.
+
+    Args:
+        history: transforms kept per edge.
+        max_gap: the largest time (s) a dynamic transform may be extrapolated/interpolated over.
+    """
+
+    def __init__(self, history: int = 400, max_gap: float = 0.1) -> None:
+        self.max_gap = max_gap
+        self.history = history
+        self._parent: dict[str, str] = {}
+        self._static: dict[str, np.ndarray] = {}
+        self._dynamic: dict[str, deque[tuple[float, np.ndarray]]] = {}
+
+    def add(self, stamp: float, parent: str, child: str, T: np.ndarray, static: bool) -> None:
+        """Store ``T_parent_child`` (4, 4) at ``stamp`` (s)."""
+        self._parent[child] = parent
+        if static:
+            self._static[child] = T
+            return
+        hist = self._dynamic.setdefault(child, deque(maxlen=self.history))
+        if hist and stamp < hist[-1][0]:
+            items = sorted([*hist, (stamp, T)], key=lambda x: x[0])
+            hist.clear()
+            hist.extend(items[-self.history:])
+        else:
+            hist.append((stamp, T))
+
+    def __bool__(self) -> bool:
+        return bool(self._parent)
+
+    def lookup(self, frame: str, stamp: float) -> np.ndarray | None:
+        """The pose (4, 4) of ``frame`` in the root of its tree at ``stamp``, or None when a link
+        of the chain is missing or too far from ``stamp`` in time."""
+        T = np.eye(4)
+        seen = set()
+        while frame in self._parent:
+            if frame in seen:
+                return None
+            seen.add(frame)
+            edge = self._static.get(frame) if frame not in self._dynamic else self._at(
+                self._dynamic[frame], stamp)
+            if edge is None:
+                return None
+            T = edge @ T
+            frame = self._parent[frame]
+        return T if seen else None
+
+    def _at(self, hist: deque[tuple[float, np.ndarray]], stamp: float) -> np.ndarray | None:
+        from scipy.spatial.transform import Rotation, Slerp
+
+        stamps = [s for s, _ in hist]
+        i = bisect.bisect_left(stamps, stamp)
+        if i < len(stamps) and stamps[i] == stamp:
+            return hist[i][1]
+        if 0 < i < len(stamps) and stamps[i] - stamps[i - 1] <= 2 * self.max_gap:
+            (s0, T0), (s1, T1) = hist[i - 1], hist[i]
+            a = (stamp - s0) / (s1 - s0)
+            rots = Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]]))
+            T = np.eye(4)
+            T[:3, :3] = Slerp([0.0, 1.0], rots)(a).as_matrix()
+            T[:3, 3] = (1 - a) * T0[:3, 3] + a * T1[:3, 3]
+            return T
+        near = [k for k in (i - 1, i) if 0 <= k < len(stamps)]
+        if not near:
+            return None
+        k = min(near, key=lambda k: abs(stamps[k] - stamp))
+        return hist[k][1] if abs(stamps[k] - stamp) <= self.max_gap else None
