@@ -202,6 +202,7 @@ class BagRecording(Recording):
                              "messages")
         depths = [m.decode_depth(self.choice.depth.msgtype, x, self.depth_topic) for x in msgs]
         size = (depths[0].shape[1], depths[0].shape[0])
+        self._depth_size = size
         depth_info = (self._peek(self.choice.depth_info) if self.choice.depth_info else None)
         depth_K = m.camera_info_matrix(depth_info) if depth_info is not None else None
         self._resize_depth = check_sizes(self._colour_size, size, self.intrinsics.K, depth_K,
@@ -310,8 +311,10 @@ class BagRecording(Recording):
                 img = images[name]
                 row["encoding"] = img.encoding
                 size = img.size
-                if size is None and name in (self.rgb_topic, self.depth_topic):
-                    size = (self._colour_size if name == self.rgb_topic else None)
+                if size is None and name == self.rgb_topic:
+                    size = self._colour_size
+                elif size is None and name == self.depth_topic:
+                    size = self._depth_size
                 row["resolution"] = list(size) if size else None
             topics.append(row)
         intr = self.intrinsics

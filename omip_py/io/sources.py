@@ -199,11 +199,19 @@ class Ros1ScanSource(BagSource):
                     header = Header.read(bio)
                     op = header.get_uint8("op")
                     size = _read_u32(bio)
-                    data = _read_exact(bio, size)
+                    data = bio.read(size)
                     if op == RecordType.CHUNK:
-                        decompress: Callable[[bytes], bytes] = decompressors[
-                            header.get_string("compression")]
+                        compression = header.get_string("compression")
+                        if len(data) < size and compression == "none":
+                            # The chunk being recorded when the file ended: its complete
+                            # messages are still readable.
+                            yield from self._chunk_records(data, Header, RecordType, True)
+                        if len(data) < size:
+                            raise EOFError(f"chunk cut short: {len(data)} of {size} bytes")
+                        decompress: Callable[[bytes], bytes] = decompressors[compression]
                         yield from self._chunk_records(decompress(data), Header, RecordType)
+                    elif len(data) < size:
+                        raise EOFError(f"record cut short: {len(data)} of {size} bytes")
                     elif op == RecordType.CONNECTION:
                         yield "conn", _connection(header, data, Header)
             except errors as err:
@@ -211,14 +219,20 @@ class Ros1ScanSource(BagSource):
                 return
 
     @staticmethod
-    def _chunk_records(raw: bytes, Header: Any, RecordType: Any) -> Iterator[tuple[str, Any]]:
+    def _chunk_records(raw: bytes, Header: Any, RecordType: Any, partial: bool = False
+                       ) -> Iterator[tuple[str, Any]]:
         from io import BytesIO
 
         bio = BytesIO(raw)
         while bio.tell() < len(raw):
-            header = Header.read(bio)
-            op = header.get_uint8("op")
-            data = _read_exact(bio, _read_u32(bio))
+            try:
+                header = Header.read(bio)
+                op = header.get_uint8("op")
+                data = _read_exact(bio, _read_u32(bio))
+            except Exception:
+                if partial:  # the record the file ends in
+                    return
+                raise
             if op == RecordType.CONNECTION:
                 yield "conn", _connection(header, data, Header)
             elif op == RecordType.MSGDATA:
@@ -240,6 +254,118 @@ class Ros1ScanSource(BagSource):
                                      f"{topic!r} ({err})")
                 continue
             yield topic, t_ns, msg
+
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class McapScanSource(BagSource):
+    """An MCAP file without its summary (recording killed, file cut short), read record by
+    record up to its first unreadable byte; messages are decoded with the ROS2 typestore."""
+
+    kind = "ros2"
+
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__()
+        from omip_py.io.messages import typestore_for
+
+        self.path = path
+        self.store = typestore_for(False)
+        self._channels: dict[int, tuple[str, str]] = {}
+        counts: dict[str, int] = {}
+        first = last = None
+        for cid, t_ns, _ in self._scan():
+            topic = self._channels[cid][0]
+            counts[topic] = counts.get(topic, 0) + 1
+            first = t_ns if first is None else min(first, t_ns)
+            last = t_ns if last is None else max(last, t_ns)
+        if self._scan_error is not None:
+            self._stop(path, self._scan_error)
+        else:
+            self.complete = False
+            self.warnings.append(f"{path}: {reason}; read without its summary (was the "
+                                 "recording interrupted?)")
+        for topic, msgtype in self._channels.values():
+            self.topics[topic] = TopicMeta(topic, msgtype, counts.get(topic, 0))
+        self.start_ns, self.end_ns = first or 0, (last or 0) + 1
+
+    def _scan(self) -> Iterator[tuple[int, int, bytes]]:
+        """(channel id, log time ns, payload) of every message, in file order."""
+        from io import BytesIO
+
+        self._scan_error = None
+        schemas: dict[int, str] = {}
+        try:
+            with self.path.open("rb") as bio:
+                if bio.read(8) != _MCAP_MAGIC:
+                    raise ValueError("not an MCAP file")
+                yield from self._records(bio, schemas, BytesIO)
+        except (ValueError, EOFError, struct.error, KeyError, OSError) as err:
+            self._scan_error = err
+        except Exception as err:  # noqa: BLE001 - decompression errors of a cut chunk
+            self._scan_error = err
+
+    def _records(self, bio: Any, schemas: dict[int, str], BytesIO: Any, partial: bool = False
+                 ) -> Iterator[tuple[int, int, bytes]]:
+        """Records of ``bio``; ``partial``: the data ends inside a record (the chunk the file
+        was cut in), which ends the scan quietly."""
+        from rosbags.rosbag2.storage_mcap import decompress
+
+        while True:
+            op = bio.read(1)
+            if not op:
+                return
+            head = bio.read(8)
+            (size,) = struct.unpack("<Q", head) if len(head) == 8 else (-1,)
+            rec = bio.read(size) if size >= 0 else b""
+            code = op[0]
+            if size < 0 or len(rec) < size:
+                if partial:
+                    return
+                if code == 0x06 and len(rec) > 40:
+                    compression, at = _mcap_string(rec, 28)
+                    if compression == "":
+                        yield from self._records(BytesIO(rec[at + 8:]), schemas, BytesIO, True)
+                raise EOFError(f"record cut short: {len(rec)} of {size} bytes")
+            if code == 0x03:  # schema
+                (sid,) = struct.unpack_from("<H", rec)
+                name, _ = _mcap_string(rec, 2)
+                schemas[sid] = name
+            elif code == 0x04:  # channel
+                cid, sid = struct.unpack_from("<HH", rec)
+                topic, _ = _mcap_string(rec, 4)
+                self._channels[cid] = (topic, schemas.get(sid, ""))
+            elif code == 0x05:  # message
+                cid, _, log_time, _ = struct.unpack_from("<HIQQ", rec)
+                if cid in self._channels:
+                    yield cid, log_time, rec[22:]
+            elif code == 0x06:  # chunk
+                _, _, raw_size, crc = struct.unpack_from("<QQQI", rec)
+                compression, at = _mcap_string(rec, 28)
+                (n,) = struct.unpack_from("<Q", rec, at)
+                raw = decompress(rec[at + 8: at + 8 + n], compression, raw_size, crc)
+                yield from self._records(BytesIO(raw), schemas, BytesIO)
+            elif code == 0x0F:  # data end
+                return
+
+    def messages(self, topics: set[str], start_ns: int | None = None
+                 ) -> Iterator[tuple[str, int, Any]]:
+        for cid, t_ns, raw in self._scan():
+            topic, msgtype = self._channels[cid]
+            if topic not in topics or (start_ns is not None and t_ns < start_ns):
+                continue
+            try:
+                msg = self.store.deserialize_cdr(raw, msgtype)
+            except Exception as err:  # noqa: BLE001 - corrupt payloads are skipped, reported
+                self.warnings.append(f"{self.path}: skipped an undecodable message on "
+                                     f"{topic!r} ({err})")
+                continue
+            yield topic, t_ns, msg
+
+
+def _mcap_string(rec: bytes, at: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", rec, at)
+    return rec[at + 4: at + 4 + n].decode(), at + 4 + n
 
 
 def _read_u32(bio: Any) -> int:
@@ -274,9 +400,26 @@ def open_bag_source(path: Path) -> BagSource:
     """
     from rosbags.highlevel import AnyReaderError
 
+    note = None
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        files = sorted([*path.glob("*.mcap"), *path.glob("*.db3")])
+        if len(files) != 1:
+            raise InputError(f"{path}: a ROS2 bag folder needs metadata.yaml or exactly one "
+                             f".mcap/.db3 file; found {len(files)}")
+        note = f"{path}: no metadata.yaml (was the recording interrupted?); read {files[0].name}"
+        path = files[0]
+    if path.is_dir():
+        files = sorted([*path.glob("*.mcap")])
+        if len(files) == 1 and not _has_mcap_footer(files[0]):
+            return _scan_mcap(files[0], "the file has no MCAP footer")
     try:
-        return AnySource(path)
+        source: BagSource = AnySource(path)
+        if note:
+            source.warnings.append(note)
+        return source
     except (AnyReaderError, *_read_errors()) as err:
+        if path.suffix == ".mcap" and _is_mcap(path):
+            return _scan_mcap(path, str(err))
         if path.suffix == ".bag" and _is_ros1(path):
             try:
                 source = Ros1ScanSource(path, str(err))
@@ -291,6 +434,33 @@ def open_bag_source(path: Path) -> BagSource:
             f"{path}: not a readable bag ({err}). Expected a ROS1 .bag, a ROS2 bag folder "
             "(with metadata.yaml), an .mcap or a .db3 file"
         ) from err
+
+
+def _scan_mcap(path: Path, reason: str) -> BagSource:
+    source = McapScanSource(path, reason)
+    if not source.topics:
+        raise InputError(f"{path}: no readable message in this MCAP file ({reason})")
+    return source
+
+
+def _is_mcap(path: Path) -> bool:
+    try:
+        with path.open("rb") as f:
+            return f.read(8) == _MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def _has_mcap_footer(path: Path) -> bool:
+    try:
+        with path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() < 16:
+                return False
+            f.seek(-8, os.SEEK_END)
+            return f.read(8) == _MCAP_MAGIC
+    except OSError:
+        return False
 
 
 def _is_ros1(path: Path) -> bool:
