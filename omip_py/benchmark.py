@@ -1,0 +1,273 @@
+"""End-to-end evaluation of the pipeline on the synthetic scenes, and the benchmark table.
+
+``evaluate_scene`` renders a scene (or reads a rendered recording), runs the whole pipeline on it
+and measures, against the scene's exact ground truth, what the acceptance bar asks: per true joint
+the type, the axis direction error, the axis position error, the joint value error and the latency
+from motion onset; per scene the spurious tree joints, the moving bodies found, the segmentation
+F-measure, frames/s and milliseconds per level.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from omip_py.config import Config
+from omip_py.estimator import JointState
+from omip_py.evaluation import axis_error_deg, axis_position_error, match_bodies
+from omip_py.models import se3
+
+__all__ = ["JointReport", "SceneReport", "evaluate_scene", "evaluate_run", "format_reports"]
+
+LATENCY_AXIS_DEG = 5.0
+"""A joint counts as found (for the latency) once its type is right and its axis within this."""
+
+
+@dataclass
+class JointReport:
+    """One true joint measured against the estimate."""
+
+    parent_part: str
+    child_part: str
+    true_type: str
+    est_type: str | None
+    found: bool
+    in_tree: bool
+    axis_err_deg: float | None = None
+    axis_err_online_deg: float | None = None
+    axis_pos_err_mm: float | None = None
+    value_err: float | None = None
+    latency_frames: int | None = None
+    probability: float | None = None
+
+
+@dataclass
+class SceneReport:
+    """One scene's measures."""
+
+    scene: str
+    camera: str
+    frames: int
+    joints: list[JointReport]
+    moving_bodies: int
+    spurious: int
+    f_measure: float | None
+    fps: float
+    per_level_ms: dict[str, float]
+    lost_tracks: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        """The acceptance bar of the scene."""
+        ok = self.spurious == 0
+        for j in self.joints:
+            ok &= j.found
+            if j.true_type in ("prismatic", "revolute"):
+                ok &= j.axis_err_deg is not None and j.axis_err_deg <= 2.0
+            if j.true_type == "revolute":
+                ok &= j.axis_pos_err_mm is not None and j.axis_pos_err_mm <= 10.0
+        if self.scene == "static":
+            ok &= self.moving_bodies == 0
+        return bool(ok)
+
+
+def _pair_joint(joints: Iterable[JointState], a: int, b: int) -> JointState | None:
+    for j in joints:
+        if {j.parent, j.child} == {a, b}:
+            return j
+    return None
+
+
+def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: float
+                 ) -> SceneReport:
+    """Measure one finished run against the scene's ground truth.
+
+    Args:
+        truth: the scene's ``omip_py.synth.SceneTruth``.
+        estimates: per-frame ``FrameEstimate`` list (for the latency).
+        result: the run's ``Result``.
+        last_labels: the ground-truth label image (H, W) of the last processed frame.
+        fps: frames per second of the run.
+    """
+    from omip_py.levels.segmentation.metrics import segmentation_scores
+    from omip_py.synth import OCCLUDER_LABEL
+
+    last = estimates[-1]
+    feats = last.features
+    h, w = last_labels.shape
+    uv = np.round(feats.pixels).astype(int)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    feature_label = {
+        int(fid): int(last_labels[v, u])
+        for fid, (u, v), ok in zip(feats.ids, uv, inside, strict=True) if ok
+    }
+    feature_label = {k: v for k, v in feature_label.items() if v >= 0 or v == OCCLUDER_LABEL}
+    matches = match_bodies(last.bodies.feature_body, feature_label,
+                           ignore_labels=[OCCLUDER_LABEL])
+    moving_parts = {j.child for j in truth.joints}
+    # the body that covers a part best (most features), per part
+    part_body: dict[int, int] = {0: 0}
+    best: dict[int, int] = {}
+    for body, m in matches.items():
+        if body == 0 or m.part < 0 or m.fraction < 0.5:
+            continue
+        if m.n_labelled * m.fraction > best.get(m.part, 0):
+            best[m.part] = m.n_labelled * m.fraction
+            part_body[m.part] = body
+    spurious = 0
+    for j in result.joints:
+        if not j.in_tree:
+            continue
+        m = matches.get(j.child)
+        if m is None or m.part not in moving_parts or m.fraction < 0.5:
+            spurious += 1
+
+    online = {(j.parent, j.child): j for j in result.online_joints}
+    reports = []
+    for jt in truth.joints:
+        pname, cname = truth.part_names[jt.parent], truth.part_names[jt.child]
+        pb, cb = part_body.get(jt.parent), part_body.get(jt.child)
+        est = _pair_joint(result.joints, pb, cb) if pb is not None and cb is not None else None
+        rep = JointReport(pname, cname, jt.type, est.type if est else None, False, False)
+        reports.append(rep)
+        if est is None:
+            continue
+        rep.in_tree = est.in_tree
+        rep.probability = float(est.probabilities.get(est.type, 0.0))
+        rep.found = est.type == jt.type and (est.in_tree or jt.type == "disconnected")
+        k = result.last_frame
+        if jt.type in ("prismatic", "revolute") and est.axis is not None and jt.axis is not None:
+            # the true axis at the last frame: carried by the parent's motion
+            T_parent = truth.T_c0_part[jt.parent, k]
+            axis_true = T_parent[:3, :3] @ jt.axis
+            point_true = se3.transform_points(T_parent, jt.point[None])[0]
+            rep.axis_err_deg = axis_error_deg(est.axis, axis_true)
+            on = online.get((est.parent, est.child))
+            if on is not None and on.axis is not None:
+                rep.axis_err_online_deg = axis_error_deg(on.axis, axis_true)
+            if jt.type == "revolute" and est.point is not None:
+                child = result.bodies[[b.id for b in result.bodies].index(cb)] \
+                    if cb in [b.id for b in result.bodies] else None
+                centroid = child.centroid if child is not None else point_true
+                rep.axis_pos_err_mm = 1e3 * axis_position_error(
+                    point_true, axis_true, centroid, est.point, est.axis)
+            rep.value_err = abs(abs(float(est.value)) - abs(float(jt.values[k])))
+        rep.latency_frames = _latency(estimates, pb, cb, jt, truth)
+    return SceneReport(
+        scene=truth.scene, camera=truth.options.camera, frames=result.frames_processed,
+        joints=reports, moving_bodies=len([b for b in result.bodies if not b.static]),
+        spurious=spurious,
+        f_measure=_f_measure(last.bodies.feature_body, feature_label, segmentation_scores),
+        fps=fps, per_level_ms=dict(result.timing.get("per_level_ms", {})),
+        warnings=list(result.warnings),
+    )
+
+
+def _f_measure(feature_body, feature_label, scores) -> float | None:
+    ids = [f for f in feature_label if f in feature_body and feature_label[f] >= 0]
+    if not ids:
+        return None
+    true = np.array([feature_label[f] for f in ids])
+    pred = np.array([feature_body[f] for f in ids])
+    return float(scores(true, pred)["f_measure"])
+
+
+def _latency(estimates, pb, cb, jt, truth) -> int | None:
+    """Frames from the true onset until the joint stays right (type, axis within 5 degrees)."""
+    if pb is None or cb is None:
+        return None
+    first_ok = None
+    for est in estimates:
+        k = est.frame_index
+        j = _pair_joint(est.joints.joints, pb, cb)
+        ok = j is not None and j.type == jt.type
+        if ok and jt.axis is not None:
+            axis_true = truth.T_c0_part[jt.parent, k][:3, :3] @ jt.axis
+            ok = j.axis is not None and axis_error_deg(j.axis, axis_true) <= LATENCY_AXIS_DEG
+        if ok and first_ok is None:
+            first_ok = k
+        elif not ok:
+            first_ok = None
+    return None if first_ok is None else max(0, first_ok - jt.onset)
+
+
+def evaluate_scene(
+    scene: str,
+    options=None,
+    config: Config | None = None,
+    *,
+    recording: str | Path | None = None,
+) -> SceneReport:
+    """Run the pipeline on a synthetic scene and measure it against its ground truth.
+
+    Args:
+        scene: a name of ``omip_py.synth.list_scenes()``.
+        options: ``SynthOptions`` of the rendering (ignored with ``recording``).
+        config: the pipeline configuration.
+        recording: read this rendered recording (with its ``.truth``) instead of rendering in
+            memory; frames/s then include decoding.
+    """
+    from omip_py.pipeline import Tracker
+    from omip_py.synth import SynthOptions, load_truth, read_labels, render_scene, scene_truth
+
+    config = config or Config()
+    tracker = Tracker(config)
+    estimates = []
+    t0 = time.perf_counter()
+    if recording is not None:
+        from omip_py.io import open_recording
+
+        truth = load_truth(recording)
+        with open_recording(recording) as rec:
+            for frame in rec.frames():
+                estimates.append(tracker.step(frame))
+        labels = read_labels(recording, estimates[-1].frame_index)
+    else:
+        options = options or SynthOptions()
+        truth = scene_truth(scene, options)
+        labels = None
+        for frame, ft in render_scene(scene, options):
+            estimates.append(tracker.step(frame))
+            labels = ft.labels
+    wall = time.perf_counter() - t0
+    result = tracker.finish(wall_s=wall, input_path=str(recording or scene))
+    return evaluate_run(truth, estimates, result, labels, len(estimates) / wall)
+
+
+def format_reports(reports: list[SceneReport]) -> str:
+    """One table per scene, as ``omip-py bench`` prints them."""
+    out = []
+    for r in reports:
+        out.append(f"\n== {r.scene} (camera {r.camera}, {r.frames} frames)  "
+                   f"{'PASS' if r.passed else 'FAIL'}")
+        out.append(f"   moving bodies {r.moving_bodies}, spurious tree joints {r.spurious}, "
+                   f"segmentation F {_num(r.f_measure, 3)}, {r.fps:.1f} frames/s, per level ms "
+                   + ", ".join(f"{k} {v:.1f}" for k, v in r.per_level_ms.items()))
+        out.append("   joint                 true        est         prob   axis deg "
+                   "(online)   pos mm   value err   latency")
+        for j in r.joints:
+            out.append(
+                f"   {j.parent_part + '-' + j.child_part:20s}  {j.true_type:10s}  "
+                f"{str(j.est_type):10s}  {_num(j.probability, 2):5s}  "
+                f"{_num(j.axis_err_deg, 2):>6s} ({_num(j.axis_err_online_deg, 2):>5s})  "
+                f"{_num(j.axis_pos_err_mm, 1):>7s}  {_num(j.value_err, 3):>9s}  "
+                f"{_num(j.latency_frames, 0):>7s}"
+            )
+    return "\n".join(out)
+
+
+def _num(v, digits: int) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.{digits}f}" if digits else str(int(v))
+
+
+def with_pipeline(config: Config, **changes) -> Config:
+    """A copy of ``config`` with pipeline settings changed (ablations)."""
+    return dataclasses.replace(config, pipeline=dataclasses.replace(config.pipeline, **changes))
