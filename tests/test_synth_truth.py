@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from omip_py.models import se3
 
 from omip_py.errors import InputError, UsageError
+from omip_py.models import se3
 from omip_py.synth import (
     OCCLUDER_LABEL,
     SceneTruth,
