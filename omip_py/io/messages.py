@@ -40,6 +40,8 @@ __all__ = [
     "camera_info_matrix",
     "camera_info_size",
     "transforms_of",
+    "quat_to_matrix",
+    "depth_to_mm",
 ]
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -47,7 +49,12 @@ COMPRESSED = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TF = "tf2_msgs/msg/TFMessage"
 
-COLOUR_ENCODINGS = ("rgb8", "bgr8", "mono8", "rgba8", "bgra8")
+COLOUR_ENCODINGS = ("rgb8", "bgr8", "mono8", "rgba8", "bgra8", "bayer_rggb8", "bayer_bggr8",
+                    "bayer_gbrg8", "bayer_grbg8")
+
+# OpenCV names a Bayer pattern by its second row's first two pixels (as cv_bridge maps them).
+_BAYER = {"bayer_rggb8": "COLOR_BayerBG2RGB", "bayer_bggr8": "COLOR_BayerRG2RGB",
+          "bayer_gbrg8": "COLOR_BayerGR2RGB", "bayer_grbg8": "COLOR_BayerGB2RGB"}
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 
 # ROS1 definition of TFMessage (the noetic store of rosbags does not ship tf2_msgs).
@@ -84,7 +91,7 @@ def _header(store: Typestore, stamp: float, frame_id: str) -> Any:
     Time = store.types["builtin_interfaces/msg/Time"]
     ns = int(round(stamp * 1e9))
     time = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-    if "seq" in store.fielddefs["std_msgs/msg/Header"][1][0]:
+    if any(name == "seq" for name, _ in store.fielddefs["std_msgs/msg/Header"][1]):
         return Header(seq=0, stamp=time, frame_id=frame_id)
     return Header(stamp=time, frame_id=frame_id)
 
@@ -199,21 +206,32 @@ def make_tf(store: Typestore, stamp: float, parent: str, child: str, T: np.ndarr
 
 def transforms_of(msg: Any) -> list[tuple[float, str, str, np.ndarray]]:
     """The transforms of a TFMessage as (stamp, parent, child, T_parent_child (4, 4))."""
-    from scipy.spatial.transform import Rotation
-
     out = []
     for tr in msg.transforms:
         q = tr.transform.rotation
         p = tr.transform.translation
-        T = np.eye(4)
-        norm = np.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
-        if not np.isfinite(norm) or norm < 1e-9:
+        R = quat_to_matrix(q.x, q.y, q.z, q.w)
+        if R is None:
             continue
-        T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+        T = np.eye(4)
+        T[:3, :3] = R
         T[:3, 3] = [p.x, p.y, p.z]
         out.append((stamp_of(tr), tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"),
                     T))
     return out
+
+
+def quat_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray | None:
+    """The rotation matrix (3, 3) of a quaternion (normalised here); None when degenerate."""
+    n = x * x + y * y + z * z + w * w
+    if not np.isfinite(n) or n < 1e-12:
+        return None
+    s = 2.0 / n
+    return np.array([
+        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
+    ])
 
 
 def image_encoding(msgtype: str, msg: Any) -> str:
@@ -276,6 +294,8 @@ def decode_colour(msgtype: str, msg: Any, topic: str) -> np.ndarray:
             return _pixels(msg, np.dtype(np.uint8), 4)[:, :, 2::-1].copy()
         if enc == "mono8":
             return np.repeat(_pixels(msg, np.dtype(np.uint8), 1)[:, :, None], 3, axis=2)
+        if enc in _BAYER:
+            return cv2.cvtColor(_pixels(msg, np.dtype(np.uint8), 1), getattr(cv2, _BAYER[enc]))
     except ValueError as err:
         raise InputError(f"colour image on topic {topic!r} is corrupt: {err}") from err
     raise InputError(

@@ -39,7 +39,8 @@ def open_recording(path: str | Path, *, rgb_topic: str | None = None,
         raise InputError(f"{p}: no such file or folder")
     if p.is_dir() and is_tum_folder(p):
         return TumRecording(p, intrinsics=intrinsics, pair_tolerance=pair_tolerance)
-    if p.is_dir() and not (p / "metadata.yaml").is_file():
+    if p.is_dir() and not (p / "metadata.yaml").is_file() and not any(
+            f.suffix in (".mcap", ".db3") for f in p.iterdir()):
         raise InputError(
             f"{p}: a folder that is neither a ROS2 bag (no metadata.yaml) nor a TUM RGB-D folder "
             "(no rgb.txt and depth.txt)"

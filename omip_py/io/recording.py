@@ -143,9 +143,12 @@ class BagRecording(Recording):
         self.format = source.kind
         self.pair_tolerance = pair_tolerance
         self._first: dict[str, Any] = {}
-        self.choice: TopicChoice = choose_topics(
-            source.topics, self._peek, rgb_topic=rgb_topic, depth_topic=depth_topic,
-            info_topic=info_topic)
+        try:
+            self.choice: TopicChoice = choose_topics(
+                source.topics, self._peek, rgb_topic=rgb_topic, depth_topic=depth_topic,
+                info_topic=info_topic)
+        except InputError as err:
+            raise InputError(f"{path}: {err}") from err
         self.rgb_topic = self.choice.rgb.name
         self.depth_topic = self.choice.depth.name
         self.info_topic = self.choice.info

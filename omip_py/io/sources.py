@@ -430,6 +430,11 @@ def open_bag_source(path: Path) -> BagSource:
                     f"{path}: no readable message in this ROS1 bag ({err})"
                 ) from err
             return source
+        if "malformed" in str(err):
+            raise InputError(
+                f"{path}: the sqlite3 database is damaged, e.g. cut short ({err}); sqlite3's "
+                "'.recover' command may rescue its readable part"
+            ) from err
         raise InputError(
             f"{path}: not a readable bag ({err}). Expected a ROS1 .bag, a ROS2 bag folder "
             "(with metadata.yaml), an .mcap or a .db3 file"

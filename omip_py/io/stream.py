@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import bisect
 import itertools
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -132,8 +131,8 @@ class TfBuffer:
     """Recent transforms of a TF tree; looks up a frame's pose in the tree's root.
 
     Args:
-        history: transforms kept per edge.
-        max_gap: the largest time (s) a dynamic transform may be extrapolated/interpolated over.
+        history: transforms kept per edge (at least; trimmed in halves).
+        max_gap: the largest time (s) a dynamic transform may be held or interpolated over.
     """
 
     def __init__(self, history: int = 400, max_gap: float = 0.1) -> None:
@@ -141,7 +140,8 @@ class TfBuffer:
         self.history = history
         self._parent: dict[str, str] = {}
         self._static: dict[str, np.ndarray] = {}
-        self._dynamic: dict[str, deque[tuple[float, np.ndarray]]] = {}
+        self._stamps: dict[str, list[float]] = {}
+        self._poses: dict[str, list[np.ndarray]] = {}
 
     def add(self, stamp: float, parent: str, child: str, T: np.ndarray, static: bool) -> None:
         """Store ``T_parent_child`` (4, 4) at ``stamp`` (s)."""
@@ -149,13 +149,13 @@ class TfBuffer:
         if static:
             self._static[child] = T
             return
-        hist = self._dynamic.setdefault(child, deque(maxlen=self.history))
-        if hist and stamp < hist[-1][0]:
-            items = sorted([*hist, (stamp, T)], key=lambda x: x[0])
-            hist.clear()
-            hist.extend(items[-self.history:])
-        else:
-            hist.append((stamp, T))
+        stamps = self._stamps.setdefault(child, [])
+        poses = self._poses.setdefault(child, [])
+        i = len(stamps) if not stamps or stamp >= stamps[-1] else bisect.bisect(stamps, stamp)
+        stamps.insert(i, stamp)
+        poses.insert(i, T)
+        if len(stamps) > 2 * self.history:
+            del stamps[: self.history], poses[: self.history]
 
     def __bool__(self) -> bool:
         return bool(self._parent)
@@ -169,31 +169,35 @@ class TfBuffer:
             if frame in seen:
                 return None
             seen.add(frame)
-            edge = self._static.get(frame) if frame not in self._dynamic else self._at(
-                self._dynamic[frame], stamp)
+            edge = self._static.get(frame) if frame not in self._stamps else self._at(frame,
+                                                                                       stamp)
             if edge is None:
                 return None
             T = edge @ T
             frame = self._parent[frame]
         return T if seen else None
 
-    def _at(self, hist: deque[tuple[float, np.ndarray]], stamp: float) -> np.ndarray | None:
-        from scipy.spatial.transform import Rotation, Slerp
-
-        stamps = [s for s, _ in hist]
+    def _at(self, frame: str, stamp: float) -> np.ndarray | None:
+        stamps, poses = self._stamps[frame], self._poses[frame]
         i = bisect.bisect_left(stamps, stamp)
         if i < len(stamps) and stamps[i] == stamp:
-            return hist[i][1]
+            return poses[i]
         if 0 < i < len(stamps) and stamps[i] - stamps[i - 1] <= 2 * self.max_gap:
-            (s0, T0), (s1, T1) = hist[i - 1], hist[i]
-            a = (stamp - s0) / (s1 - s0)
-            rots = Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]]))
-            T = np.eye(4)
-            T[:3, :3] = Slerp([0.0, 1.0], rots)(a).as_matrix()
-            T[:3, 3] = (1 - a) * T0[:3, 3] + a * T1[:3, 3]
-            return T
+            return _interpolate(poses[i - 1], poses[i],
+                                (stamp - stamps[i - 1]) / (stamps[i] - stamps[i - 1]))
         near = [k for k in (i - 1, i) if 0 <= k < len(stamps)]
         if not near:
             return None
         k = min(near, key=lambda k: abs(stamps[k] - stamp))
-        return hist[k][1] if abs(stamps[k] - stamp) <= self.max_gap else None
+        return poses[k] if abs(stamps[k] - stamp) <= self.max_gap else None
+
+
+def _interpolate(T0: np.ndarray, T1: np.ndarray, a: float) -> np.ndarray:
+    """The pose a of the way from T0 to T1 (slerp of rotation, linear translation)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    rots = Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]]))
+    T = np.eye(4)
+    T[:3, :3] = Slerp([0.0, 1.0], rots)(a).as_matrix()
+    T[:3, 3] = (1 - a) * T0[:3, 3] + a * T1[:3, 3]
+    return T

@@ -115,10 +115,12 @@ def _colour_score(t: ImageTopic) -> int:
     return score
 
 
-def _within_group_rank(t: ImageTopic) -> tuple[int, int, str]:
-    """Order of preference inside one stream: raw Image, rectified, then compressed."""
+def _within_group_rank(t: ImageTopic) -> tuple[int, int, int, str]:
+    """Order of preference inside one stream: raw Image before compressed, millimetre depth
+    (exact as recorded) before float metres, rectified before not."""
     name = t.name.lower()
     return (0 if t.msgtype == m.IMAGE else 1,
+            {"16UC1": 0, "mono16": 0, "32FC1": 1}.get(t.encoding, 0),
             0 if "rect" in name else 1,
             t.name)
 
