@@ -199,28 +199,32 @@ class TumRecording(Recording):
         try:
             if assoc.is_file():
                 rows = _read_list(assoc)
-                pairs = [(float(r[0]), r[1], float(r[2]), r[3]) for r in rows if len(r) >= 4]
+                pairs = self._ordered([(float(r[0]), r[1], float(r[2]), r[3]) for r in rows
+                                       if len(r) >= 4], assoc.name)
                 self.rgb_topic = self.depth_topic = assoc.name
-            else:
-                rgb = sorted((float(r[0]), r[1]) for r in _read_list(self.path / "rgb.txt")
-                             if len(r) >= 2)
-                depth = sorted((float(r[0]), r[1]) for r in _read_list(self.path / "depth.txt")
-                               if len(r) >= 2)
-                pairs = self._associate(rgb, depth)
+                return pairs
+            rgb = self._ordered([(float(r[0]), r[1]) for r in _read_list(self.path / "rgb.txt")
+                                 if len(r) >= 2], "rgb.txt")
+            depth = self._ordered([(float(r[0]), r[1])
+                                   for r in _read_list(self.path / "depth.txt") if len(r) >= 2],
+                                  "depth.txt")
         except (ValueError, OSError) as err:
             raise InputError(f"{self.path}: cannot read the image lists: {err}") from err
-        ordered = sorted(pairs, key=lambda p: p[0])
-        if ordered != pairs:
-            self._warn("frames listed out of stamp order were reordered")
-        out: list[tuple[float, str, float, str]] = []
-        dups = 0
-        for p in ordered:
-            if out and p[0] == out[-1][0]:
-                dups += 1
+        return self._associate(rgb, depth)
+
+    def _ordered(self, rows: list[Any], name: str) -> list[Any]:
+        """``rows`` sorted by stamp without repeated stamps, with a warning for each fix."""
+        ordered = sorted(rows, key=lambda r: r[0])
+        if ordered != rows:
+            self._warn(f"{name}: entries out of stamp order were reordered")
+        out: list[Any] = []
+        for r in ordered:
+            if out and r[0] == out[-1][0]:
                 continue
-            out.append(p)
-        if dups:
-            self._warn(f"{dups} frames repeated an earlier stamp and were dropped")
+            out.append(r)
+        if len(out) < len(ordered):
+            self._warn(f"{name}: {len(ordered) - len(out)} entries repeated an earlier stamp "
+                       "and were dropped")
         return out
 
     def _associate(self, rgb: list[tuple[float, str]], depth: list[tuple[float, str]]
