@@ -70,15 +70,63 @@ class AvpedConfig:
     """AVPED online motion segmentation; defaults from the paper unless noted."""
 
     mu: float = 0.75
-    """Label-spreading weight (eq. 9)."""
+    """Label-spreading weight (eq. 10): how much the graph overrides the previous labels."""
     alpha: float = 50.0
     """Neighbour weight decay (1/m) for initialising a new point's row (eq. 13)."""
     rank: int = 3
-    """Rank l of the spectrum folded back into the AVPED matrix (section 3.7)."""
-    tau: float = 0.025
-    """Normalised-cut cost below which a segment is split (section 3.5)."""
+    """Least rank l of the spectrum folded back into the AVPED matrix (section 3.7); the rank used
+    is max(rank, number of segments), since l dimensions separate at most l + 1 segments."""
+    tau: float = 0.6
+    """Normalised-cut cost below which a segment is split (section 3.4)."""
     beta: float = 0.275
     """Weight of AVPED against biharmonic distance in the structure MST (eq. 11)."""
+    gamma_scale: float = 0.1353352832366127
+    """RBF width factor: gamma = gamma_scale / N^2 * sum(AVPED) (paper: e^-2)."""
+    gamma_floor_m: float = 0.001
+    """Least RBF width gamma (m of accumulated motion), so that a static scene, whose AVPED is only
+    residual noise, does not make every tiny difference a cut (not in the paper)."""
+    gamma_max_m: float = 0.002
+    """Cap of gamma (m; 0: no cap)."""
+    sample_period_s: float = 1.0
+    """Sampling period t_s dividing the increments (eq. 2); a constant scale of the AVPED, 1 keeps
+    it in metres of accumulated relative motion."""
+    smoothing: float = 0.2
+    """Weight of the newest distance in the per-pair exponential average that the accumulation
+    runs on (1 = raw distances as in the paper); averaging shrinks the noise by
+    sqrt(smoothing / (2 - smoothing)) (not in the paper)."""
+    deadband_sigmas: float = 3.0
+    """Half-width of the per-pair dead-band, in standard deviations of the change of the averaged
+    distance: changes inside it are taken as noise and not accumulated (not in the paper)."""
+    depth_noise: float = 1.5e-3
+    """k of the depth noise model sigma_z = k z^2 (m^-1), z the points' third coordinate, used
+    when ``update`` is given no per-point noise (structured-light sensors)."""
+    lateral_noise: float = 1e-3
+    """Lateral noise per metre of depth, sigma_xy = lateral_noise * z (about half a pixel at
+    f = 525 px), plus ``noise_floor_m``."""
+    noise_floor_m: float = 1e-3
+    """Tracking noise added to every point's sigma whatever its depth (m)."""
+    warmup_frames: int = 10
+    """Frames a new point is averaged before its pairs start to accumulate (not in the paper)."""
+    init_neighbours: int = 8
+    """Nearest existing points whose rows initialise a new point's row (eq. 13)."""
+    min_segment_points: int = 5
+    """A normalised cut that leaves fewer points on one side is not made."""
+    max_segments: int = 24
+    """No more segments than this are created."""
+    similarity: str = "avped"
+    """What the RBF similarity (eq. 8) is taken of: "embedding" (the paper: distances in the MDS
+    embedding Z) or "avped" (the AVPED d~_ij itself, the soft form of eq. 4)."""
+    merge_avped_m: float = 0.003
+    """Segments whose mean AVPED to each other is below this (m) are merged after the cuts: they
+    did not move relative to each other beyond the noise (not in the paper; 0 disables)."""
+    fold_back: bool = False
+    """Replace the AVPED matrix by its rank-l reconstruction at every clustering (section 3.7)."""
+    biharmonic_neighbours: int = 8
+    """Neighbours per point of the graph the biharmonic distance is computed on."""
+    biharmonic_modes: int = 30
+    """Lowest non-zero Laplacian eigenpairs spanning the biharmonic distance."""
+    seed: int = 0
+    """Seed of the eigen-solvers' start vectors (the only random choice of the segmenter)."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,598 @@
+"""AVPED online motion segmentation and kinematic structure of 3D point tracks.
+
+The method of "Online unsupervised learning of the 3D kinematic structure of arbitrary rigid bodies"
+(seed 000), fed frame by frame with the ids and 3D positions of tracked points:
+
+- ``update`` (every frame, O(N^2), vectorised): the accumulated variation of pairwise Euclidean
+  distances D~ <- D~ + |D^f - D^(f-1)| / t_s (eq. 2). A new point's row starts as the average of its
+  nearest neighbours' rows, weights exp(-alpha |x_i - x_j|) (eq. 13); a lost point's row and column
+  drop out. New points inherit their neighbours' label the same way.
+- ``segment`` (on demand, the paper's split): classical MDS of D~ (B = -1/2 J (D~ o D~) J, eqs. 5-7)
+  by a partial eigen-solver, negative eigenvalues dropped; RBF similarity
+  w_ij = exp(-(|z_i - z_j| / gamma)^2) with gamma = e^-2 / N^2 sum d~_ij (eq. 8); the rank-l
+  spectrum folded back into D~ (section 3.7); label spreading Y = (1 - mu)(I - mu L)^-1 Y_prev with
+  L = Delta^-1/2 W Delta^-1/2 (eqs. 9-10), which keeps labels across calls; then each label's
+  sub-graph is cut by a normalised cut (second eigenvector of its L_g, split at its mean) when the
+  cut cost is below tau, the smaller side getting a new label.
+- ``structure``: minimum spanning tree over segments with E_gh = beta AVPED_gh + (1 - beta)
+  biharmonic_gh (eq. 11); see ``_biharmonic_embedding`` for how the biharmonic distance is computed.
+
+Departures from the paper, each fixing a trap measured on ``articulated_chain`` tracks (static base
+with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; numbers from
+``bench/avped.py`` and the tests' scenes):
+
+- Noise accumulating without bound. With raw eq. 2 the AVPED of a static scene grows linearly: over
+  300 frames its mean reached 0.96 m on the static 300-point scene, against 0.18 m of real
+  accumulated motion of a link. The accumulation here runs on an exponential average of each pair's
+  distance (``smoothing``) through a play operator whose half-width is a per-pair dead-band of
+  ``deadband_sigmas`` standard deviations of the averaged distance's change: the reference distance
+  follows the averaged one only when it leaves the band, and only that excess accumulates. The same
+  static scene then accumulates a mean of 0.4 mm over 300 frames, while a link moving 1 mm a frame
+  (a fifth of the per-frame noise at 1.5 m) still accumulates its motion less one band width.
+- Noise growing with depth. PLACEHOLDER.
+  With a uniform band set for the near table, the wall at 2.6 m split off the static base; with
+  the per-pair band the static scene stays one segment (test_static_scene_is_one_segment).
+- A new pair's first averaged distance carries the full single-frame noise; its pairs only start to
+  accumulate after ``warmup_frames`` frames (the reference follows the average until then).
+- gamma collapsing in a static scene: e^-2 mean(D~) is then the residual noise and every residual
+  difference becomes a cut; gamma is floored at ``gamma_floor_m``.
+- l limiting the segment count: l dimensions separate at most l + 1 segments, so the folded rank is
+  l = max(rank, segments + 1), growing as segments appear, and the solver computes l + 1 pairs.
+- The cost of full eigendecompositions: eigsh (k = l + 1) on B and k = 2 on each label's sub-graph,
+  and label spreading by conjugate gradients (I - mu L is symmetric positive definite, condition
+  number at most (1 + mu) / (1 - mu) = 7) instead of an N x N inverse.
+- The cut of a label's sub-graph uses its own gamma (the paper's formula over the sub-graph):
+  with the global gamma a link that moved 3 cm next to one that moved 30 cm was never cut off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from omip_py.levels.segmentation.base import Segmentation
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import minimum_spanning_tree
+from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+
+from omip_py.config import AvpedConfig
+
+__all__ = ["AvpedSegmenter", "pairwise_distances"]
+
+_DENSE_EIG_MAX = 64
+"""Sub-graphs up to this size are solved densely (cheaper than ARPACK set-up)."""
+
+
+def pairwise_distances(X: np.ndarray) -> np.ndarray:
+    """Euclidean distance matrix of points.
+
+    Args:
+        X: (N, 3) points.
+
+    Returns:
+        (N, N) distances, exact zeros on the diagonal.
+    """
+    Xc = X - X.mean(axis=0)
+    sq = np.einsum("ij,ij->i", Xc, Xc)
+    D2 = Xc @ Xc.T
+    D2 *= -2.0
+    D2 += sq[:, None]
+    D2 += sq[None, :]
+    np.maximum(D2, 0.0, out=D2)
+    np.sqrt(D2, out=D2)
+    np.fill_diagonal(D2, 0.0)
+    return D2
+
+
+def _squared_distances(Z: np.ndarray) -> np.ndarray:
+    sq = np.einsum("ij,ij->i", Z, Z)
+    S = Z @ Z.T
+    S *= -2.0
+    S += sq[:, None]
+    S += sq[None, :]
+    np.maximum(S, 0.0, out=S)
+    return S
+
+
+def _start_vector(n: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).standard_normal(n)
+
+
+def _leading_eigenpairs(M: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The k algebraically largest eigenpairs of a symmetric matrix, in descending order."""
+    n = M.shape[0]
+    k = max(1, min(k, n - 1))
+    if not np.any(M):
+        return np.zeros(k), np.eye(n, k)
+    if n <= _DENSE_EIG_MAX:
+        vals, vecs = np.linalg.eigh(M)
+        return vals[::-1][:k], vecs[:, ::-1][:, :k]
+    try:
+        vals, vecs = eigsh(M, k=k, which="LA", v0=_start_vector(n, seed), tol=1e-6)
+    except ArpackNoConvergence as err:
+        vals, vecs = err.eigenvalues, err.eigenvectors
+    order = np.argsort(vals)[::-1]
+    return vals[order], vecs[:, order]
+
+
+def _spread_labels(W: np.ndarray, Y0: np.ndarray, mu: float, iters: int = 60) -> np.ndarray:
+    """Label spreading Y = (1 - mu)(I - mu L)^-1 Y0 by block conjugate gradients.
+
+    Args:
+        W: (N, N) similarity, non-negative, zero or positive diagonal.
+        Y0: (N, C) previous label indicators.
+        mu: spreading weight in [0, 1).
+        iters: most CG iterations.
+
+    Returns:
+        (N, C) spread label scores.
+    """
+    d = W.sum(axis=1)
+    s = 1.0 / np.sqrt(np.maximum(d, 1e-300))
+    L = W * s[:, None]
+    L *= s[None, :]
+
+    def apply(Y: np.ndarray) -> np.ndarray:
+        return Y - mu * (L @ Y)
+
+    B = (1.0 - mu) * Y0
+    Y = B.copy()
+    R = B - apply(Y)
+    P = R.copy()
+    rs = np.einsum("ij,ij->j", R, R)
+    stop = 1e-10 * np.maximum(np.einsum("ij,ij->j", B, B), 1e-30)
+    for _ in range(iters):
+        if np.all(rs <= stop):
+            break
+        AP = apply(P)
+        denom = np.einsum("ij,ij->j", P, AP)
+        a = np.where(denom > 0, rs / np.where(denom > 0, denom, 1.0), 0.0)
+        Y += P * a
+        R -= AP * a
+        rs_new = np.einsum("ij,ij->j", R, R)
+        b = np.where(rs > 0, rs_new / np.where(rs > 0, rs, 1.0), 0.0)
+        P = R + P * b
+        rs = rs_new
+    return Y
+
+
+def _normalised_cut(W: np.ndarray, seed: int) -> tuple[np.ndarray, float]:
+    """Two-way normalised cut of a graph (Shi-Malik), split at the mean of the indicator.
+
+    Args:
+        W: (n, n) similarity of the sub-graph.
+        seed: seed of the eigen-solver's start vector.
+
+    Returns:
+        (n,) bool side of each node and the normalised-cut cost.
+    """
+    d = W.sum(axis=1)
+    s = 1.0 / np.sqrt(np.maximum(d, 1e-300))
+    L = W * s[:, None]
+    L *= s[None, :]
+    _, vecs = _leading_eigenpairs(L, 2, seed)
+    if vecs.shape[1] < 2:
+        return np.zeros(W.shape[0], dtype=bool), np.inf
+    y = vecs[:, 1] * s
+    side = y > y.mean()
+    if side.all() or not side.any():
+        return side, np.inf
+    cut = W[np.ix_(side, ~side)].sum()
+    cost = cut / max(d[side].sum(), 1e-300) + cut / max(d[~side].sum(), 1e-300)
+    return side, float(cost)
+
+
+def _biharmonic_embedding(X: np.ndarray, n_neighbours: int, n_modes: int) -> np.ndarray:
+    """Embedding whose Euclidean distances are biharmonic distances on a k-NN graph of points.
+
+    The biharmonic distance (Lipman et al.) is d_B(i, j)^2 = (e_i - e_j)^T (L^+)^2 (e_i - e_j),
+    L^+ the pseudo-inverse of the graph Laplacian. Here L = Delta - W is the Laplacian of the
+    symmetric k-NN graph of the points (Gaussian weights, width the median neighbour distance), made
+    connected by adding the Euclidean minimum spanning tree of the points, and L^+ is restricted to
+    its ``n_modes`` lowest non-zero eigenpairs (phi_k, lambda_k), which carry the large-scale shape:
+    the embedding of point i is (phi_k(i) / lambda_k)_k.
+
+    Args:
+        X: (N, 3) points.
+        n_neighbours: neighbours per point of the graph.
+        n_modes: eigenpairs kept.
+
+    Returns:
+        (N, m) embedding, m <= n_modes.
+    """
+    n = X.shape[0]
+    if n < 3:
+        return np.zeros((n, 1))
+    D = pairwise_distances(X)
+    k = min(n_neighbours, n - 1)
+    nbr = np.argpartition(D + np.diag(np.full(n, np.inf)), k - 1, axis=1)[:, :k]
+    rows = np.repeat(np.arange(n), k)
+    cols = nbr.ravel()
+    dist = D[rows, cols]
+    mst = minimum_spanning_tree(csr_matrix(D + 1e-12 * (1 - np.eye(n)))).tocoo()
+    rows = np.r_[rows, mst.row]
+    cols = np.r_[cols, mst.col]
+    dist = np.r_[dist, mst.data]
+    h = max(float(np.median(dist)), 1e-6)
+    w = np.exp(-((dist / h) ** 2))
+    W = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    W = W.maximum(W.T)
+    deg = np.asarray(W.sum(axis=1)).ravel()
+    m = min(n_modes + 1, n - 1)
+    if n <= 4 * _DENSE_EIG_MAX:
+        Lap = np.diag(deg) - W.toarray()
+        vals, vecs = np.linalg.eigh(Lap)
+        vals, vecs = vals[:m], vecs[:, :m]
+    else:
+        Lap = csr_matrix((-W).tolil())
+        Lap.setdiag(deg)
+        vals, vecs = eigsh(Lap.tocsc(), k=m, sigma=-1e-3 * float(deg.mean()), which="LM",
+                           v0=_start_vector(n, 0))
+        order = np.argsort(vals)
+        vals, vecs = vals[order], vecs[:, order]
+    keep = vals > 1e-9 * max(float(vals.max()), 1e-300)
+    return vecs[:, keep] / vals[keep]
+
+
+class AvpedSegmenter:
+    """Online AVPED segmenter of 3D point tracks (implements ``Segmenter``).
+
+    Args:
+        config: settings; the paper's defaults when None.
+    """
+
+    def __init__(self, config: AvpedConfig | None = None) -> None:
+        self.config = config or AvpedConfig()
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._X = np.zeros((0, 3))
+        self._A = np.zeros((0, 0))
+        self._avg = np.zeros((0, 0))
+        self._ref = np.zeros((0, 0))
+        self._age = np.zeros(0, dtype=np.int64)
+        self._labels = np.zeros(0, dtype=np.int64)
+        self._next_label = 0
+        self._version = 0
+        self._segmented_version = -1
+        self._segmentation: Segmentation | None = None
+        self.last_gamma = float("nan")
+        """RBF width gamma of the last clustering."""
+        self.last_rank = 0
+        """Rank l folded back at the last clustering."""
+
+    # ------------------------------------------------------------------ accumulation
+    @property
+    def avped(self) -> np.ndarray:
+        """The AVPED matrix (N, N) of the points of the last update, in their order."""
+        return self._A
+
+    @property
+    def ids(self) -> np.ndarray:
+        """Ids (N,) of the points of the last update."""
+        return self._ids
+
+    def update(
+        self, ids: np.ndarray, points: np.ndarray, noise_std: np.ndarray | None = None
+    ) -> None:
+        """Fold in one frame.
+
+        Args:
+            ids: (N,) int ids of the points seen, unique; ids not seen before are new points, ids
+                seen before but missing now are dropped.
+            points: (N, 3) positions in one frame per call (pairwise distances are used, so the
+                frame may move); the third coordinate is taken as depth by the noise model.
+            noise_std: optional (N,) standard deviation (m) of each point's position along its
+                noisiest axis, replacing the depth model.
+
+        Raises:
+            ValueError: shapes do not match, ids repeat, or positions are not finite.
+        """
+        ids = np.asarray(ids, dtype=np.int64).ravel()
+        X = np.asarray(points, dtype=np.float64)
+        if X.shape != (ids.size, 3):
+            raise ValueError(f"points must have shape ({ids.size}, 3), got {X.shape}")
+        if np.unique(ids).size != ids.size:
+            raise ValueError("ids must be unique within a frame")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("points must be finite (drop invalid depths before update)")
+        sxy, sz = self._point_sigma(X, noise_std)
+        self._reindex(ids, X)
+        self._version += 1
+        if ids.size < 2:
+            self._X = X
+            return
+        cfg = self.config
+        D = pairwise_distances(X)
+        lam = cfg.smoothing
+        avg = self._avg
+        avg *= 1.0 - lam
+        avg += lam * D
+        young = self._age < cfg.warmup_frames
+        if young.any():
+            self._ref[young, :] = avg[young, :]
+            self._ref[:, young] = avg[:, young]
+        # Play operator: the reference follows the averaged distance only out of the dead-band.
+        band = self._band(X, D, sxy, sz)
+        lo = avg - band
+        band += avg
+        ref = self._ref
+        new_ref = np.clip(ref, lo, band, out=lo)
+        ref -= new_ref
+        np.abs(ref, out=ref)
+        if cfg.sample_period_s != 1.0:
+            ref /= cfg.sample_period_s
+        self._A += ref
+        self._ref = new_ref
+        self._X = X
+        self._age += 1
+
+    def _point_sigma(
+        self, X: np.ndarray, noise_std: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Lateral and depth standard deviations (N,) of each point's position."""
+        if noise_std is not None:
+            sigma = np.asarray(noise_std, dtype=np.float64).ravel()
+            if sigma.shape != (X.shape[0],):
+                raise ValueError(f"noise_std must have shape ({X.shape[0]},), got {sigma.shape}")
+            return sigma, sigma
+        cfg = self.config
+        z = np.abs(X[:, 2])
+        floor2 = cfg.noise_floor_m**2
+        sxy = np.sqrt((cfg.lateral_noise * z) ** 2 + floor2)
+        sz = np.sqrt((cfg.depth_noise * z**2) ** 2 + floor2)
+        return sxy, sz
+
+    def _band(
+        self, X: np.ndarray, D: np.ndarray, sxy: np.ndarray, sz: np.ndarray
+    ) -> np.ndarray:
+        """Dead-band half-width (N, N) of each pair's averaged distance.
+
+        The noise of d_ij is the noise of both points projected on the pair's direction u:
+        var = sum over i, j of sxy^2 (1 - u_z^2) + sz^2 u_z^2.
+        """
+        cfg = self.config
+        lam = cfg.smoothing
+        scale = cfg.deadband_sigmas * np.sqrt(2.0 * lam / (2.0 - lam))
+        lat2 = sxy**2
+        var = np.add.outer(lat2, lat2)
+        if not np.array_equal(sxy, sz):
+            extra = sz**2 - lat2
+            uz2 = np.subtract.outer(X[:, 2], X[:, 2])
+            uz2 *= uz2
+            d2 = D * D
+            d2 += 1e-12
+            uz2 /= d2
+            uz2 *= np.add.outer(extra, extra)
+            var += uz2
+        np.sqrt(var, out=var)
+        var *= scale
+        return var
+
+    def _reindex(self, ids: np.ndarray, X: np.ndarray) -> None:
+        """Reorder the state to the order of ``ids``, dropping lost and adding new points."""
+        if np.array_equal(ids, self._ids):
+            return
+        _, new_pos, old_pos = np.intersect1d(ids, self._ids, assume_unique=True,
+                                             return_indices=True)
+        n = ids.size
+        A = np.zeros((n, n))
+        avg = np.zeros((n, n))
+        ref = np.zeros((n, n))
+        age = np.zeros(n, dtype=np.int64)
+        labels = np.full(n, -1, dtype=np.int64)
+        kept = np.ix_(new_pos, new_pos)
+        src = np.ix_(old_pos, old_pos)
+        A[kept] = self._A[src]
+        avg[kept] = self._avg[src]
+        ref[kept] = self._ref[src]
+        age[new_pos] = self._age[old_pos]
+        labels[new_pos] = self._labels[old_pos]
+        fresh = np.setdiff1d(np.arange(n), new_pos, assume_unique=True)
+        if fresh.size:
+            D = np.linalg.norm(X[fresh, None, :] - X[None, :, :], axis=-1)
+            avg[fresh, :] = D
+            avg[:, fresh] = D.T
+            ref[fresh, :] = D
+            ref[:, fresh] = D.T
+            if new_pos.size:
+                self._init_new_rows(A, labels, fresh, new_pos, D[:, new_pos])
+        self._ids = ids.copy()
+        self._A, self._avg, self._ref, self._age, self._labels = A, avg, ref, age, labels
+
+    def _init_new_rows(
+        self,
+        A: np.ndarray,
+        labels: np.ndarray,
+        fresh: np.ndarray,
+        kept: np.ndarray,
+        dist: np.ndarray,
+    ) -> None:
+        """Eq. 13: a new point's AVPED row (and label) from its nearest kept neighbours."""
+        cfg = self.config
+        k = min(cfg.init_neighbours, kept.size)
+        nbr = np.argsort(dist, axis=1)[:, :k]
+        nd = np.take_along_axis(dist, nbr, axis=1)
+        rows = kept[nbr]
+        # Only neighbours rigid with the nearest one: a point lies on one part, and averaging in
+        # a row of another part would give it AVPED to its own part that never goes away.
+        rigid = A[rows[:, :1], rows] <= cfg.gamma_floor_m / cfg.sample_period_s
+        w = np.exp(-cfg.alpha * (nd - nd[:, :1])) * rigid
+        w /= w.sum(axis=1, keepdims=True)
+        M = np.zeros((fresh.size, A.shape[0]))
+        np.add.at(M, (np.repeat(np.arange(fresh.size), k), rows.ravel()), w.ravel())
+        new_rows = M @ A
+        A[fresh, :] = new_rows
+        A[:, fresh] = new_rows.T
+        A[np.ix_(fresh, fresh)] = M @ A @ M.T
+        A[fresh, fresh] = 0.0
+        nbr_labels = labels[rows]
+        for r, i in enumerate(fresh):
+            valid = nbr_labels[r] >= 0
+            if valid.any():
+                votes = np.bincount(nbr_labels[r][valid], weights=w[r][valid])
+                labels[i] = int(np.argmax(votes))
+
+    # ------------------------------------------------------------------ clustering
+    def segment(self) -> Segmentation:
+        """Segment the points of the last update (clustering on demand).
+
+        Returns:
+            Labels per point, stable across calls: a part keeps its label.
+        """
+        if self._segmented_version == self._version and self._segmentation is not None:
+            return self._segmentation
+        n = self._ids.size
+        cfg = self.config
+        if n < 2 * cfg.min_segment_points:
+            labels = np.where(self._labels >= 0, self._labels, self._first_label())
+        else:
+            labels = self._cluster()
+        self._labels = labels
+        self._segmentation = Segmentation(
+            ids=self._ids.copy(), labels=labels.copy(), n_segments=int(np.unique(labels).size)
+        )
+        self._segmented_version = self._version
+        return self._segmentation
+
+    def _first_label(self) -> int:
+        if self._next_label == 0:
+            self._next_label = 1
+        return 0
+
+    def _cluster(self) -> np.ndarray:
+        cfg = self.config
+        A = self._A
+        n = A.shape[0]
+        prior = self._labels
+        present = np.unique(prior[prior >= 0])
+        rank = min(max(cfg.rank, present.size + 1), n - 2)
+        vals, vecs = _leading_eigenpairs(self._double_centred(A), rank + 1, cfg.seed)
+        pos = vals > 1e-9 * max(float(np.abs(vals).max()), 1e-300)
+        Z = vecs[:, pos] * np.sqrt(vals[pos])
+        floor = cfg.gamma_floor_m / cfg.sample_period_s
+        gamma = self._gamma(A, floor)
+        self.last_gamma = gamma
+        W = self._similarity(Z, A, gamma)
+        if cfg.fold_back:
+            lead = np.flatnonzero(pos)[:rank]
+            self.last_rank = lead.size
+            self._A = self._fold_back(vecs[:, lead], vals[lead])
+
+        if present.size == 0:
+            labels = np.full(n, self._first_label(), dtype=np.int64)
+        else:
+            Y0 = (prior[:, None] == present[None, :]).astype(np.float64)
+            Y = _spread_labels(W, Y0, cfg.mu)
+            labels = present[np.argmax(Y, axis=1)]
+            lost = Y.max(axis=1) <= 0.0
+            labels[lost & (prior >= 0)] = prior[lost & (prior >= 0)]
+        labels = self._split(labels, Z, A, floor)
+        return self._merge(labels, A)
+
+    def _gamma(self, A: np.ndarray, floor: float) -> float:
+        """gamma = gamma_scale mean(A) (eq. 8's default), floored and capped."""
+        cfg = self.config
+        cap = cfg.gamma_max_m / cfg.sample_period_s if cfg.gamma_max_m > 0 else np.inf
+        return float(min(max(cfg.gamma_scale * float(A.mean()), floor), max(cap, floor)))
+
+    def _similarity(self, Z: np.ndarray, A: np.ndarray, gamma: float) -> np.ndarray:
+        """RBF similarity (N, N) of the embedding (eq. 8) or of the AVPED itself."""
+        if self.config.similarity == "embedding":
+            return np.exp(-_squared_distances(Z) / gamma**2)
+        return np.exp(-((A / gamma) ** 2))
+
+    def _merge(self, labels: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """Merge segments that did not move relative to each other (mean cross AVPED small)."""
+        limit = self.config.merge_avped_m / self.config.sample_period_s
+        if limit <= 0.0:
+            return labels
+        while True:
+            groups, inverse = np.unique(labels, return_inverse=True)
+            if groups.size < 2:
+                return labels
+            member = np.zeros((labels.size, groups.size))
+            member[np.arange(labels.size), inverse] = 1.0
+            count = member.sum(axis=0)
+            cross = (member.T @ A @ member) / np.outer(count, count)
+            np.fill_diagonal(cross, np.inf)
+            a, b = np.unravel_index(np.argmin(cross), cross.shape)
+            if cross[a, b] >= limit:
+                return labels
+            # The larger segment keeps its label, so that a part keeps its label.
+            keep, drop = (a, b) if count[a] >= count[b] else (b, a)
+            labels = np.where(labels == groups[drop], groups[keep], labels)
+
+    @staticmethod
+    def _double_centred(A: np.ndarray) -> np.ndarray:
+        """B = -1/2 J (A o A) J (eq. 5)."""
+        S = A * A
+        r = S.mean(axis=1)
+        S -= r[:, None]
+        S -= r[None, :]
+        S += r.mean()
+        S *= -0.5
+        return S
+
+    @staticmethod
+    def _fold_back(V: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """D~_l from B_l = V_l Lambda_l V_l^T by eq. 14."""
+        Zl = V * np.sqrt(lam)
+        D = _squared_distances(Zl)
+        np.sqrt(D, out=D)
+        np.fill_diagonal(D, 0.0)
+        return D
+
+    def _split(self, labels: np.ndarray, Z: np.ndarray, A: np.ndarray, floor: float) -> np.ndarray:
+        """New segments by normalised cuts of each label's sub-graph (cost below tau)."""
+        cfg = self.config
+        queue = [int(g) for g in np.unique(labels)]
+        n_segments = len(queue)
+        while queue and n_segments < cfg.max_segments:
+            g = queue.pop(0)
+            idx = np.flatnonzero(labels == g)
+            if idx.size < 2 * cfg.min_segment_points:
+                continue
+            Ag = A[np.ix_(idx, idx)]
+            gamma = self._gamma(Ag, floor)
+            Wg = self._similarity(Z[idx], Ag, gamma)
+            side, cost = _normalised_cut(Wg, cfg.seed)
+            small = side if side.sum() <= (~side).sum() else ~side
+            if cost >= cfg.tau or small.sum() < cfg.min_segment_points:
+                continue
+            new = self._next_label = max(self._next_label, int(labels.max()) + 1)
+            self._next_label += 1
+            labels[idx[small]] = new
+            n_segments += 1
+            queue += [g, new]
+        return labels
+
+    # ------------------------------------------------------------------ structure
+    def structure(self) -> list[tuple[int, int]]:
+        """Kinematic structure: the MST over segments with E = beta AVPED + (1 - beta) biharmonic.
+
+        Both terms are divided by their mean over segment pairs, so that beta weighs quantities of
+        comparable size (the paper leaves their units open). A segment's AVPED to another is the
+        mean over their point pairs; its biharmonic position is the mean embedding of its points.
+
+        Returns:
+            Edges (label_a, label_b), label_a < label_b, of the spanning tree; empty for one
+            segment.
+        """
+        seg = self.segment()
+        groups = np.unique(seg.labels)
+        if groups.size < 2:
+            return []
+        cfg = self.config
+        member = (seg.labels[:, None] == groups[None, :]).astype(np.float64)
+        count = member.sum(axis=0)
+        avped = (member.T @ self._A @ member) / np.outer(count, count)
+        emb = _biharmonic_embedding(self._X, cfg.biharmonic_neighbours, cfg.biharmonic_modes)
+        centres = (member.T @ emb) / count[:, None]
+        bih = np.sqrt(_squared_distances(centres))
+        off = ~np.eye(groups.size, dtype=bool)
+        E = (cfg.beta * avped / max(float(avped[off].mean()), 1e-300)
+             + (1.0 - cfg.beta) * bih / max(float(bih[off].mean()), 1e-300))
+        E = np.where(off, E + 1e-12, 0.0)
+        tree = minimum_spanning_tree(csr_matrix(E)).tocoo()
+        edges = []
+        for a, b in zip(tree.row.tolist(), tree.col.tolist(), strict=True):
+            ga, gb = int(groups[a]), int(groups[b])
+            edges.append((min(ga, gb), max(ga, gb)))
+        return sorted(edges)
