@@ -90,6 +90,63 @@ class JointsConfig:
 
     refine: bool = True
     """Batch-refine every non-rigid tree joint with gtsam at the end of a run."""
+    rot_floor_deg: float = 1.0
+    """Rotation std (deg) added to every relative-pose covariance: a pose fitted to many features
+    has a sub-millimetre covariance that would make every innovation look like an outlier."""
+    pos_floor_m: float = 0.003
+    """Translation std (m) added to every relative-pose covariance (see ``rot_floor_deg``)."""
+    memory_frames: float = 60.0
+    """Bounded memory of model selection: scores decay by ``1 - 1/memory_frames`` per frame, so a
+    pair can change its mind. The kinematic tree uses the undecayed whole-history scores."""
+    occam_nats: float = 0.05
+    """Occam penalty per static joint parameter per frame (nats); prismatic has 2, revolute 4."""
+    outlier_prob: float = 0.03
+    """Weight of the wide component of the heavy-tailed likelihood (expected outlier rate)."""
+    outlier_scale: float = 10.0
+    """Std ratio of the wide (outlier) component to the predictive density."""
+    acc_lin_m_s2: float = 1.0
+    """Random linear acceleration (spectral density sqrt, m/s^1.5) of joint values and of the free
+    motion: the same for both, so a joint with fewer free directions predicts better."""
+    acc_ang_rad_s2: float = 3.0
+    """Random angular acceleration (spectral density sqrt, rad/s^1.5), as ``acc_lin_m_s2``."""
+    axis_walk_rad: float = 0.005
+    """Random walk of a joint axis direction (rad/sqrt(s))."""
+    point_walk_m: float = 0.002
+    """Random walk of a revolute axis point (m/sqrt(s))."""
+    free_lin_speed_m_s: float = 0.3
+    """Prior std of the free motion's initial linear velocity (m/s)."""
+    free_ang_speed_rad_s: float = 1.0
+    """Prior std of the free motion's initial angular velocity (rad/s)."""
+    init_sigmas: float = 4.0
+    """A joint filter starts at the first motion above this many noise sigmas."""
+    min_init_travel_m: float = 0.01
+    """... and above this translation (m)."""
+    min_init_angle_deg: float = 3.0
+    """... and, for a revolute filter on relative poses, above this rotation (deg)."""
+    reinit_rejections: int = 6
+    """A joint filter that rejects this many measurements in a row as outliers restarts."""
+    min_travel_m: float = 0.015
+    """Prismatic may beat rigid only once its observed travel range exceeds this (m) and
+    ``eligible_sigmas`` position sigmas: tiny motions keep a pair rigid."""
+    min_angle_deg: float = 3.0
+    """On relative poses, revolute may beat the simpler models only once its swept angle exceeds
+    this (deg) and ``eligible_sigmas`` rotation sigmas: a small rotation is not a slide."""
+    min_arc_deg: float = 12.0
+    """With positions only, revolute may beat prismatic only once its arc sweeps this (deg): a
+    real drawer bends by several noise sigmas over its travel (circles of 4-15 m radius sweeping
+    under 7 deg) while doors sweep 58-84 deg: the swept angle separates them, not the residual."""
+    eligible_sigmas: float = 3.0
+    """Noise sigmas a joint's range must exceed before it may beat the simpler models."""
+    ineligible_margin_nats: float = 3.0
+    """A model not yet eligible scores at most this far below the best simpler model."""
+    tree_tie_nats: float = 0.5
+    """Edge costs within this of each other are ties, resolved towards the shallower tree."""
+    track_rate_hz: float = 30.0
+    """Frame rate assumed for pose tracks without timestamps."""
+    refine_huber_k: float = 1.345
+    """Huber threshold (in sigmas) of the batch refinement's robust loss."""
+    refine_max_iterations: int = 50
+    """Levenberg-Marquardt iteration limit of the batch refinement."""
 
 
 # ---------------------------------------------------------------------------------------------

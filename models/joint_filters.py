@@ -1,0 +1,692 @@
+"""The four joint filters of a body pair: rigid, prismatic, revolute and disconnected (free motion).
+
+Every filter turns the relative motion D of a child in its parent's frame (see
+``omip_py.models.joint_models``) into a *predictive* log likelihood per frame, which is what model
+selection accumulates, and into an estimate of its joint's parameters:
+
+- ``RigidFilter``: D = I, no state; the predictive density is the measurement noise alone.
+- ``PrismaticFilter``: extended Kalman filter (filterpy) over ``[delta (2), q, q_dot]``.
+- ``RevoluteFilter``: extended Kalman filter over ``[delta (2), eta (2), theta, theta_dot]``.
+- ``FreeMotionFilter``: a constant-velocity filter over the whole relative pose (6-DoF: error state
+  ``[delta (6), w (6)]`` about a nominal pose, ``D(t + dt) = D(t) Exp(w dt)``; 3-DoF: position and
+  velocity). Its predictive density is a real density, so a correct joint, which predicts as well
+  with one degree of freedom instead of six, beats it, and a wrong joint loses to it.
+
+The two joint EKFs keep their axis as a unit vector and a 2-D tangent perturbation that is folded
+into the axis (and reset to zero) after each update, and the revolute axis point likewise. Joint
+values are accumulated, not re-read from a logarithm, so they unwrap past +-pi by construction.
+
+The likelihood is heavy-tailed: a mixture of the Gaussian predictive density and a wider one of
+weight ``outlier_prob``; an innovation that the wide component explains better is an outlier and
+does not update the filter. A joint filter that rejects too many measurements in a row is
+re-initialised from the latest one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from omip_py.models import se3
+from omip_py.models.joint_models import (
+    DISCONNECTED,
+    PRISMATIC,
+    REVOLUTE,
+    RIGID,
+    JointGeometry,
+    fit_circle,
+    fit_line,
+    nearest_point_on_line,
+    perturb_axis,
+    pose_residual,
+    position_residual,
+    prismatic_twist,
+    prismatic_twist_jacobian,
+    revolute_twist,
+    revolute_twist_jacobian,
+    tangent_basis,
+    transport_basis,
+)
+
+__all__ = [
+    "FilterSettings",
+    "Measurement",
+    "robust_log_likelihood",
+    "JointFilter",
+    "RigidFilter",
+    "PrismaticFilter",
+    "RevoluteFilter",
+    "FreeMotionFilter",
+    "make_filters",
+]
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Noise and initialisation settings shared by a pair's filters (from ``JointsConfig``).
+
+    Attributes:
+        kind: ``"pose"`` (relative poses measured) or ``"position"`` (positions only).
+        acc_lin: spectral density sqrt of the random linear acceleration, m/s^1.5.
+        acc_ang: spectral density sqrt of the random angular acceleration, rad/s^1.5.
+        axis_walk: random walk of a joint axis direction, rad/sqrt(s).
+        point_walk: random walk of a revolute axis point, m/sqrt(s).
+        free_lin_speed: prior std of the free motion's initial linear velocity, m/s.
+        free_ang_speed: prior std of the free motion's initial angular velocity, rad/s.
+        init_sigmas: a joint filter starts once its motion exceeds this many noise sigmas.
+        min_init_travel: ... and at least this translation (m).
+        min_init_angle: ... and (revolute, 6-DoF) this rotation (rad).
+        outlier_prob: weight of the wide (outlier) component of the likelihood.
+        outlier_scale: std ratio of the wide component to the predictive density.
+        reinit_rejections: consecutive outliers after which a joint filter is re-initialised.
+    """
+
+    kind: str = "pose"
+    acc_lin: float = 1.0
+    acc_ang: float = 3.0
+    axis_walk: float = 0.005
+    point_walk: float = 0.002
+    free_lin_speed: float = 0.3
+    free_ang_speed: float = 1.0
+    init_sigmas: float = 4.0
+    min_init_travel: float = 0.01
+    min_init_angle: float = 0.05
+    outlier_prob: float = 0.03
+    outlier_scale: float = 10.0
+    reinit_rejections: int = 6
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One relative motion measurement of a pair.
+
+    Attributes:
+        stamp: time (s).
+        T: measured relative pose ``T_p_c(t)`` (4, 4) (positions only: identity rotation).
+        R: its covariance, (6, 6) right perturbation (pose) or (3, 3) of the position.
+        D: the relative motion since the reference, ``T inv(T_p_c(t_ref))`` (4, 4), used to
+            initialise the joint filters.
+    """
+
+    stamp: float
+    T: np.ndarray
+    R: np.ndarray
+    D: np.ndarray
+
+    @property
+    def x(self) -> np.ndarray:
+        """The child's position in the parent (3,)."""
+        return self.T[:3, 3]
+
+
+def robust_log_likelihood(
+    y: np.ndarray, S: np.ndarray, outlier_prob: float, outlier_scale: float
+) -> tuple[float, float]:
+    """Log density of an innovation under the heavy-tailed predictive density, and P(outlier).
+
+    Args:
+        y: innovation (d,); S: its covariance (d, d).
+        outlier_prob: weight of the wide component; outlier_scale: its std ratio.
+
+    Returns:
+        (log likelihood, posterior probability that y comes from the wide component).
+    """
+    d = y.shape[0]
+    L = np.linalg.cholesky(S)
+    z = np.linalg.solve(L, y)
+    maha = float(z @ z)
+    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    k2 = outlier_scale**2
+    l_in = np.log1p(-outlier_prob) - 0.5 * (maha + logdet + d * _LOG_2PI)
+    l_out = np.log(outlier_prob) - 0.5 * (maha / k2 + logdet + d * np.log(k2) + d * _LOG_2PI)
+    ll = float(np.logaddexp(l_in, l_out))
+    return ll, float(np.exp(l_out - ll))
+
+
+def _position_noise(R: np.ndarray) -> float:
+    """A scalar translation std (m) of a measurement covariance."""
+    block = R[3:, 3:] if R.shape[0] == 6 else R
+    return float(np.sqrt(np.trace(block) / 3.0))
+
+
+def _rotation_noise(R: np.ndarray) -> float:
+    """A scalar rotation std (rad) of a pose measurement covariance."""
+    return float(np.sqrt(np.trace(R[:3, :3]) / 3.0))
+
+
+def _rate_block(acc: float, dt: float) -> np.ndarray:
+    """Discrete white-acceleration process noise (2, 2) of (value, rate) over dt."""
+    qc = acc**2
+    return qc * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+
+
+class JointFilter:
+    """Base of the four filters: the common predict/correct cycle of one model of a pair.
+
+    The state is ``[model states (n), reference perturbation (6 or 3)]``: the reference
+    ``T_p_c(t_ref)`` (a pose track's first pose is a noisy measurement) is estimated along with
+    the model, starting from its covariance (zero when it is exact by convention).
+
+    Attributes:
+        geometry: the joint type.
+        settings: noise settings.
+        initialized: False until the first significant motion (joint filters only); an
+            uninitialised joint filter is the rigid model and ``correct`` returns None.
+        n_rejected: consecutive measurements rejected as outliers.
+        T_ref: the filter's estimate of the reference relative pose (4, 4).
+        ekf: the filterpy ExtendedKalmanFilter (None before initialisation).
+    """
+
+    geometry: JointGeometry = RIGID
+    n_model = 0
+
+    def __init__(self, settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray) -> None:
+        self.settings = settings
+        self.pose = settings.kind == "pose"
+        self.n_ref = 6 if self.pose else 3
+        self.T_ref0 = np.asarray(T_ref, dtype=float).copy()
+        R0 = self.T_ref0[:3, :3]
+        self.P_ref0 = (
+            np.asarray(cov_ref, dtype=float)
+            if self.pose
+            else R0 @ np.asarray(cov_ref, dtype=float)[3:, 3:] @ R0.T
+        ) + np.eye(self.n_ref) * 1e-12
+        self.T_ref = self.T_ref0.copy()
+        self.initialized = False
+        self.n_rejected = 0
+        self.ekf: ExtendedKalmanFilter | None = None
+
+    @property
+    def x_ref(self) -> np.ndarray:
+        """The filter's estimate of the child's reference position in the parent (3,)."""
+        return self.T_ref[:3, 3]
+
+    def _new_ekf(self, x_model: np.ndarray, P_model: np.ndarray) -> None:
+        n = self.n_model + self.n_ref
+        ekf = ExtendedKalmanFilter(dim_x=n, dim_z=6 if self.pose else 3)
+        ekf.x = np.concatenate([x_model, np.zeros(self.n_ref)])
+        P = np.zeros((n, n))
+        P[: self.n_model, : self.n_model] = P_model
+        P[self.n_model :, self.n_model :] = self.P_ref0
+        ekf.P = P
+        self.T_ref = self.T_ref0.copy()
+        self.ekf = ekf
+        self.initialized = True
+
+    # -- per frame -------------------------------------------------------------------------
+    def predict(self, dt: float) -> None:
+        """Propagate the state by dt seconds."""
+        if not self.initialized or dt <= 0:
+            return
+        assert self.ekf is not None
+        n = self.n_model + self.n_ref
+        F, Q = np.eye(n), np.zeros((n, n))
+        Fm, Qm = self._model_transition(dt)
+        k = self.n_model
+        F[:k, :k], Q[:k, :k] = Fm, Qm
+        self.ekf.F, self.ekf.Q = F, Q
+        self.ekf.predict()
+        self._after_predict(dt)
+
+    def correct(self, m: Measurement, history: list[Measurement]) -> float | None:
+        """Fold in a measurement; returns its predictive log likelihood under this model.
+
+        Args:
+            m: this frame's measurement.
+            history: every measurement of the pair so far (this one last), for initialisation.
+
+        Returns:
+            The log likelihood, or None while a joint filter is not initialised (it is then the
+            rigid model, whose likelihood the caller uses).
+        """
+        if not self.initialized:
+            self._try_initialize(m, history)
+            return None
+        assert self.ekf is not None
+        y, H = self._residual(m)
+        S = H @ self.ekf.P @ H.T + m.R
+        ll, p_out = robust_log_likelihood(
+            y, S, self.settings.outlier_prob, self.settings.outlier_scale
+        )
+        if p_out < 0.5:
+            self.n_rejected = 0
+            zeros = np.zeros_like(y)
+            self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=m.R)
+            self._fold()
+        else:
+            self.n_rejected += 1
+            if self.n_rejected >= self.settings.reinit_rejections:
+                self.n_rejected = 0
+                self._restart(m, history)
+        self._after_correct(m, history)
+        return ll
+
+    # -- hooks -----------------------------------------------------------------------------
+    def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.eye(self.n_model), np.zeros((self.n_model, self.n_model))
+
+    def _after_predict(self, dt: float) -> None:
+        """Move nominal states after the prediction (free motion)."""
+
+    def _try_initialize(self, m: Measurement, history: list[Measurement]) -> None:
+        """Start the filter from the first significant motion (joint filters override)."""
+
+    def _restart(self, m: Measurement, history: list[Measurement]) -> None:
+        self.initialized = False
+        self._try_initialize(m, history)
+
+    def _model_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        """The model's twist (6,) and its Jacobian (6, n_model)."""
+        return np.zeros(6), np.zeros((6, self.n_model))
+
+    def _residual(self, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        xi, Xi = self._model_twist()
+        if self.pose:
+            return pose_residual(xi, Xi, self.T_ref, m.T)
+        return position_residual(xi, Xi, self.x_ref, m.x)
+
+    def _fold(self) -> None:
+        """Fold the reference perturbation into the nominal reference."""
+        assert self.ekf is not None
+        x = self.ekf.x
+        d = x[self.n_model :]
+        if self.pose:
+            self.T_ref = self.T_ref @ se3.exp(d)
+        else:
+            self.T_ref = self.T_ref.copy()
+            self.T_ref[:3, 3] += d
+        x[self.n_model :] = 0.0
+        self._fold_model()
+
+    def _fold_model(self) -> None:
+        """Fold perturbation states into the nominal parameters."""
+
+    def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
+        """Per-frame bookkeeping after a correction."""
+
+    def _travel(self, m: Measurement) -> float:
+        # The child origin's displacement: unlike D's translation, it does not grow with the
+        # rotation noise times the distance of the child from the parent's origin.
+        return float(np.linalg.norm(m.x - self.T_ref0[:3, 3]))
+
+    def _init_travel(self, m: Measurement) -> float:
+        return max(self.settings.min_init_travel, self.settings.init_sigmas * self._d_pos_noise(m))
+
+    def _d_pos_noise(self, m: Measurement) -> float:
+        """Translation std (m) of the relative motion D: measurement and reference noise."""
+        P = self.P_ref0[3:, 3:] if self.pose else self.P_ref0
+        return float(np.sqrt(_position_noise(m.R) ** 2 + np.trace(P) / 3.0))
+
+    def _d_rot_noise(self, m: Measurement) -> float:
+        """Rotation std (rad) of the relative motion D (relative poses only)."""
+        return float(np.sqrt(_rotation_noise(m.R) ** 2 + np.trace(self.P_ref0[:3, :3]) / 3.0))
+
+    # -- estimates -------------------------------------------------------------------------
+    @property
+    def value(self) -> float:
+        """The joint value (m or rad); 0 for rigid and disconnected."""
+        return 0.0
+
+    @property
+    def rate(self) -> float:
+        """Its time derivative."""
+        return 0.0
+
+    @property
+    def rate_var(self) -> float:
+        """Variance of the rate."""
+        return 0.0
+
+
+class RigidFilter(JointFilter):
+    """D = I: the relative pose stays at the (estimated) reference."""
+
+    geometry = RIGID
+    n_model = 0
+
+    def __init__(self, settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray) -> None:
+        super().__init__(settings, T_ref, cov_ref)
+        self._new_ekf(np.zeros(0), np.zeros((0, 0)))
+
+    def _restart(self, m: Measurement, history: list[Measurement]) -> None:
+        # A rigid pair that moved stays what it is: its likelihood is the outlier density.
+        return
+
+
+def _frame_dt(history: list[Measurement]) -> float:
+    if len(history) >= 2 and history[-1].stamp > history[-2].stamp:
+        return history[-1].stamp - history[-2].stamp
+    return 1.0 / 30.0
+
+
+class PrismaticFilter(JointFilter):
+    """EKF of a prismatic joint: model state ``[delta (2), q, q_dot]``, axis ``a`` (parent)."""
+
+    geometry = PRISMATIC
+    n_model = 4
+
+    def __init__(self, settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray) -> None:
+        super().__init__(settings, T_ref, cov_ref)
+        self.axis = np.array([1.0, 0.0, 0.0])
+        self.B = tangent_basis(self.axis)
+        self._fit_travel = 0.0
+
+    def _try_initialize(self, m: Measurement, history: list[Measurement]) -> None:
+        if self._travel(m) < self._init_travel(m):
+            return
+        pts = np.vstack([np.zeros(3), np.array([h.x for h in history]) - self.T_ref0[:3, 3]])
+        a, _, _ = fit_line(pts)
+        q_now = float(np.dot(pts[-1], a))
+        dt = _frame_dt(history)
+        rate = float(np.dot(pts[-1] - pts[-2], a)) / dt if len(history) >= 2 else 0.0
+        sp = self._d_pos_noise(m)
+        self.axis, self.B = a, tangent_basis(a)
+        ang_std = min(1.0, 2.0 * sp / max(abs(q_now), 1e-6))
+        self._new_ekf(
+            np.array([0.0, 0.0, q_now, rate]),
+            np.diag([ang_std**2, ang_std**2, sp**2, (2.0 * sp / dt) ** 2]),
+        )
+        self._fit_travel = self._travel(m)
+
+    def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
+        # An axis from the first few centimetres is rough: refit the line over the whole
+        # history whenever the travel has doubled (a handful of times per motion).
+        if self._travel(m) > 2.0 * self._fit_travel:
+            self._try_initialize(m, history)
+
+    def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        F = np.eye(4)
+        F[2, 3] = dt
+        Q = np.zeros((4, 4))
+        Q[0, 0] = Q[1, 1] = self.settings.axis_walk**2 * dt
+        Q[2:, 2:] = _rate_block(self.settings.acc_lin, dt)
+        return F, Q
+
+    def _model_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        assert self.ekf is not None
+        q = float(self.ekf.x[2])
+        Xi = np.zeros((6, 4))
+        Xi[:, :3] = prismatic_twist_jacobian(self.axis, self.B, q)
+        return prismatic_twist(self.axis, q), Xi
+
+    def _fold_model(self) -> None:
+        assert self.ekf is not None
+        x = self.ekf.x
+        a_new = perturb_axis(self.axis, self.B, x[:2])
+        self.B = transport_basis(self.B, self.axis, a_new)
+        self.axis = a_new
+        x[:2] = 0.0
+
+    @property
+    def value(self) -> float:
+        return float(self.ekf.x[2]) if self.initialized and self.ekf is not None else 0.0
+
+    @property
+    def rate(self) -> float:
+        return float(self.ekf.x[3]) if self.initialized and self.ekf is not None else 0.0
+
+    @property
+    def rate_var(self) -> float:
+        return float(self.ekf.P[3, 3]) if self.initialized and self.ekf is not None else 0.0
+
+    def axis_std(self) -> float:
+        """1-sigma axis direction uncertainty (rad)."""
+        if self.ekf is None:
+            return float("nan")
+        return float(np.sqrt(max(np.linalg.eigvalsh(self.ekf.P[:2, :2]).max(), 0.0)))
+
+
+class RevoluteFilter(JointFilter):
+    """EKF of a revolute joint: model state ``[delta (2), eta (2), theta, theta_dot]``.
+
+    The axis ``a`` and its point ``p`` are in parent coordinates; ``p`` is kept as the point of
+    the axis nearest the child's reference position.
+
+    With positions only (3-DoF), the filter is (re-)initialised by a circle fit of the positions
+    so far, again whenever the travel has doubled since the last fit: an early arc is too short
+    for a linearised filter to find its centre.
+    """
+
+    geometry = REVOLUTE
+    n_model = 6
+
+    def __init__(self, settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray) -> None:
+        super().__init__(settings, T_ref, cov_ref)
+        self.axis = np.array([0.0, 0.0, 1.0])
+        self.B = tangent_basis(self.axis)
+        self.point = np.zeros(3)
+        self._fit_travel = 0.0
+
+    def _try_initialize(self, m: Measurement, history: list[Measurement]) -> None:
+        if self.pose:
+            self._initialize_from_pose(m, history)
+        else:
+            self._initialize_from_positions(m, history)
+
+    def _initialize_from_pose(self, m: Measurement, history: list[Measurement]) -> None:
+        xi = se3.log(m.D)
+        theta = float(np.linalg.norm(xi[:3]))
+        sr, sp = self._d_rot_noise(m), self._d_pos_noise(m)
+        if theta < max(self.settings.min_init_angle, self.settings.init_sigmas * sr):
+            return
+        a = xi[:3] / theta
+        p = np.cross(a, xi[3:]) / theta
+        p = nearest_point_on_line(p, a, self.T_ref0[:3, 3])
+        dt = _frame_dt(history)
+        rate = 0.0
+        if len(history) >= 2:
+            rate = (theta - float(np.dot(se3.log(history[-2].D)[:3], a))) / dt
+        lever = float(np.linalg.norm(self.T_ref0[:3, 3] - p))
+        ang_std = min(1.0, 2.0 * sr / theta)
+        pt_std = min(2.0, 2.0 * (sp + lever * sr) / theta)
+        self._start(a, p, theta, rate, ang_std, pt_std, sr, dt)
+
+    def _initialize_from_positions(self, m: Measurement, history: list[Measurement]) -> None:
+        travel = self._travel(m)
+        if travel < self._init_travel(m) or len(history) < 3:
+            return
+        x0 = self.T_ref0[:3, 3]
+        pts = np.vstack([x0, np.array([h.x for h in history])])
+        n, centre, r, ang, _ = fit_circle(pts)
+        p = nearest_point_on_line(centre, n, x0)
+        theta = float(ang[-1])
+        dt = _frame_dt(history)
+        rate = float(ang[-1] - ang[-2]) / dt
+        sp = self._d_pos_noise(m)
+        span = max(abs(theta), 1e-3)
+        ang_std = float(np.clip(4.0 * sp / (r * span), 0.01, 1.0))
+        pt_std = float(np.clip(4.0 * sp / span, 0.005, 2.0))
+        self._start(n, p, theta, rate, ang_std, pt_std, sp / max(r, 1e-3), dt)
+        self._fit_travel = travel
+
+    def _start(
+        self,
+        a: np.ndarray,
+        p: np.ndarray,
+        theta: float,
+        rate: float,
+        ang_std: float,
+        pt_std: float,
+        theta_std: float,
+        dt: float,
+    ) -> None:
+        self.axis, self.B, self.point = a, tangent_basis(a), p
+        self._new_ekf(
+            np.array([0.0, 0.0, 0.0, 0.0, theta, rate]),
+            np.diag(
+                [
+                    ang_std**2,
+                    ang_std**2,
+                    pt_std**2,
+                    pt_std**2,
+                    theta_std**2,
+                    (2.0 * theta_std / dt) ** 2,
+                ]
+            ),
+        )
+
+    def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        F = np.eye(6)
+        F[4, 5] = dt
+        Q = np.zeros((6, 6))
+        Q[0, 0] = Q[1, 1] = self.settings.axis_walk**2 * dt
+        Q[2, 2] = Q[3, 3] = self.settings.point_walk**2 * dt
+        Q[4:, 4:] = _rate_block(self.settings.acc_ang, dt)
+        return F, Q
+
+    def _model_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        assert self.ekf is not None
+        theta = float(self.ekf.x[4])
+        Xi = np.zeros((6, 6))
+        Xi[:, :5] = revolute_twist_jacobian(self.axis, self.B, self.point, theta)
+        return revolute_twist(self.axis, self.point, theta), Xi
+
+    def _fold_model(self) -> None:
+        assert self.ekf is not None
+        x = self.ekf.x
+        p_new = self.point + self.B @ x[2:4]
+        a_new = perturb_axis(self.axis, self.B, x[:2])
+        self.B = transport_basis(self.B, self.axis, a_new)
+        self.axis = a_new
+        self.point = nearest_point_on_line(p_new, a_new, self.x_ref)
+        x[:4] = 0.0
+
+    def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
+        if not self.pose and self._travel(m) > 2.0 * self._fit_travel:
+            self._initialize_from_positions(m, history)
+
+    @property
+    def value(self) -> float:
+        return float(self.ekf.x[4]) if self.initialized and self.ekf is not None else 0.0
+
+    @property
+    def rate(self) -> float:
+        return float(self.ekf.x[5]) if self.initialized and self.ekf is not None else 0.0
+
+    @property
+    def rate_var(self) -> float:
+        return float(self.ekf.P[5, 5]) if self.initialized and self.ekf is not None else 0.0
+
+    def axis_std(self) -> float:
+        """1-sigma axis direction uncertainty (rad)."""
+        if self.ekf is None:
+            return float("nan")
+        return float(np.sqrt(max(np.linalg.eigvalsh(self.ekf.P[:2, :2]).max(), 0.0)))
+
+    def point_std(self) -> float:
+        """1-sigma axis position uncertainty (m)."""
+        if self.ekf is None:
+            return float("nan")
+        return float(np.sqrt(max(np.linalg.eigvalsh(self.ekf.P[2:4, 2:4]).max(), 0.0)))
+
+
+class FreeMotionFilter(JointFilter):
+    """Constant-velocity filter of an unconstrained relative motion (the disconnected model).
+
+    6-DoF: nominal relative pose ``T`` and error state ``[delta (6), w (6)]`` with
+    ``T(t + dt) = T Exp(w dt)`` (body-frame velocity). 3-DoF: state ``[x (3), v (3)]``. It starts
+    at the reference, with the reference's uncertainty and an uncertain velocity. (Its reference
+    perturbation is its pose error itself, so it has no separate reference state.)
+    """
+
+    geometry = DISCONNECTED
+
+    def __init__(self, settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray) -> None:
+        super().__init__(settings, T_ref, cov_ref)
+        self.n_model = 12 if self.pose else 6
+        self.n_ref = 0
+        ekf = ExtendedKalmanFilter(dim_x=self.n_model, dim_z=6 if self.pose else 3)
+        n = self.n_model // 2
+        P = np.zeros((self.n_model, self.n_model))
+        P[:n, :n] = self.P_ref0
+        if self.pose:
+            ekf.x = np.zeros(12)
+            P[6:9, 6:9] = np.eye(3) * settings.free_ang_speed**2
+            P[9:, 9:] = np.eye(3) * settings.free_lin_speed**2
+        else:
+            ekf.x = np.concatenate([self.T_ref0[:3, 3], np.zeros(3)])
+            P[3:, 3:] = np.eye(3) * settings.free_lin_speed**2
+        ekf.P = P
+        self.ekf = ekf
+        self.T = self.T_ref0.copy()
+        self.initialized = True
+
+    def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        s = self.settings
+        assert self.ekf is not None
+        n = self.n_model // 2
+        F = np.eye(self.n_model)
+        Q = np.zeros((self.n_model, self.n_model))
+        if self.pose:
+            step = self.ekf.x[6:] * dt
+            F[:6, :6] = se3.adjoint(se3.exp(-step))
+            F[:6, 6:] = se3.right_jacobian(step) * dt
+        else:
+            F[:3, 3:] = np.eye(3) * dt
+        for k in range(n):
+            acc = s.acc_ang if (self.pose and k < 3) else s.acc_lin
+            blk = _rate_block(acc, dt)
+            Q[k, k], Q[k, n + k], Q[n + k, k], Q[n + k, n + k] = (
+                blk[0, 0],
+                blk[0, 1],
+                blk[1, 0],
+                blk[1, 1],
+            )
+        return F, Q
+
+    def predict(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        assert self.ekf is not None
+        F, Q = self._model_transition(dt)
+        step = self.ekf.x[6:] * dt if self.pose else None
+        self.ekf.F, self.ekf.Q = F, Q
+        self.ekf.predict()
+        if self.pose:
+            # The nominal pose carries the mean; the error state stays zero.
+            self.T = self.T @ se3.exp(step)
+            self.ekf.x[:6] = 0.0
+
+    def _residual(self, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        assert self.ekf is not None
+        n = self.n_model // 2
+        H = np.hstack([np.eye(n), np.zeros((n, n))])
+        if self.pose:
+            return se3.log(se3.inverse(self.T) @ m.T), H
+        return m.x - self.ekf.x[:3], H
+
+    def _fold(self) -> None:
+        if self.pose:
+            assert self.ekf is not None
+            self.T = self.T @ se3.exp(self.ekf.x[:6])
+            self.ekf.x[:6] = 0.0
+
+    def _restart(self, m: Measurement, history: list[Measurement]) -> None:
+        # Re-anchor on the measurement after a run of outliers (a jump of the free motion).
+        assert self.ekf is not None
+        if self.pose:
+            self.T = m.T.copy()
+            self.ekf.x[:6] = 0.0
+        else:
+            self.ekf.x[:3] = m.x
+
+
+def make_filters(
+    settings: FilterSettings, T_ref: np.ndarray, cov_ref: np.ndarray
+) -> dict[str, JointFilter]:
+    """The four filters of a pair, keyed by joint type name.
+
+    Args:
+        settings: noise settings.
+        T_ref: the pair's reference relative pose ``T_p_c(t_ref)`` (4, 4).
+        cov_ref: its covariance (6, 6), right perturbation (zero when exact by convention).
+    """
+    return {
+        "rigid": RigidFilter(settings, T_ref, cov_ref),
+        "prismatic": PrismaticFilter(settings, T_ref, cov_ref),
+        "revolute": RevoluteFilter(settings, T_ref, cov_ref),
+        "disconnected": FreeMotionFilter(settings, T_ref, cov_ref),
+    }
