@@ -51,7 +51,14 @@ from omip_py.estimator import (
     JointState,
 )
 
-__all__ = ["JointLevel", "TrackEstimate", "estimate_track", "settings_from_config"]
+__all__ = [
+    "JointLevel",
+    "TrackEstimate",
+    "estimate_track",
+    "settings_from_config",
+    "track_noise",
+    "track_poses",
+]
 
 _N_PARAMS = {"rigid": 0, "prismatic": 2, "revolute": 4, "disconnected": 0}
 
@@ -558,6 +565,26 @@ def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
+def track_poses(track: np.ndarray) -> np.ndarray:
+    """Poses (N, 4, 4) of track rows (N, 3) ``x y z`` or (N, 7) ``x y z qx qy qz qw``.
+
+    Raises:
+        InputError: a quaternion is zero (names the pose).
+    """
+    track = np.asarray(track, dtype=float)
+    n = track.shape[0]
+    poses = np.repeat(np.eye(4)[None], n, axis=0)
+    poses[:, :3, 3] = track[:, :3]
+    if track.shape[1] >= 7:
+        qn = np.linalg.norm(track[:, 3:7], axis=1)
+        if np.any(qn < 1e-9):
+            bad = int(np.argmax(qn < 1e-9))
+            raise InputError(f"pose {bad + 1} of the track has a zero quaternion")
+        for k in range(n):
+            poses[k, :3, :3] = _quat_to_matrix(track[k, 3:7])
+    return poses
+
+
 def track_noise(poses: np.ndarray, positions_only: bool) -> tuple[float, float]:
     """Robust per-axis noise (rotation rad, position m) of a track from its second differences.
 
@@ -619,15 +646,7 @@ def estimate_track(
     if stamps.shape != (n,) or np.any(np.diff(stamps) <= 0):
         raise InputError("the pose track's timestamps must increase strictly, one per pose")
     positions_only = track.shape[1] == 3
-    poses = np.repeat(np.eye(4)[None], n, axis=0)
-    poses[:, :3, 3] = track[:, :3]
-    if not positions_only:
-        qn = np.linalg.norm(track[:, 3:], axis=1)
-        if np.any(qn < 1e-9):
-            bad = int(np.argmax(qn < 1e-9))
-            raise InputError(f"pose {bad + 1} of the track has a zero quaternion")
-        for k in range(n):
-            poses[k, :3, :3] = _quat_to_matrix(track[k, 3:])
+    poses = track_poses(track)
     sr, sp = track_noise(poses, positions_only)
     sr = max(sr, np.deg2rad(config.rot_floor_deg))
     sp = max(sp, config.pos_floor_m)

@@ -87,8 +87,8 @@ class FilterSettings:
     kind: str = "pose"
     acc_lin: float = 1.0
     acc_ang: float = 3.0
-    axis_walk: float = 0.005
-    point_walk: float = 0.002
+    axis_walk: float = 0.0005
+    point_walk: float = 0.0005
     free_lin_speed: float = 0.3
     free_ang_speed: float = 1.0
     init_sigmas: float = 4.0

@@ -219,7 +219,8 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.nd
     m = points.mean(axis=0)
     X = points - m
     _, _, Vt = np.linalg.svd(X, full_matrices=False)
-    e1, e2, n = Vt[0], Vt[1], Vt[2]
+    e1, e2 = Vt[0], Vt[1]
+    n = np.cross(e1, e2)  # right-handed, so angles in (e1, e2) turn positively about n
     u, v = X @ e1, X @ e2
     A = np.stack([2.0 * u, 2.0 * v, np.ones_like(u)], axis=1)
     sol, *_ = np.linalg.lstsq(A, u**2 + v**2, rcond=None)

@@ -109,9 +109,10 @@ class JointsConfig:
     motion: the same for both, so a joint with fewer free directions predicts better."""
     acc_ang_rad_s2: float = 3.0
     """Random angular acceleration (spectral density sqrt, rad/s^1.5), as ``acc_lin_m_s2``."""
-    axis_walk_rad: float = 0.005
-    """Random walk of a joint axis direction (rad/sqrt(s))."""
-    point_walk_m: float = 0.002
+    axis_walk_rad: float = 0.0005
+    """Random walk of a joint axis direction (rad/sqrt(s)). Small: an axis is fixed in its parent,
+    and a larger walk lets a prismatic filter pivot about its start to follow an arc."""
+    point_walk_m: float = 0.0005
     """Random walk of a revolute axis point (m/sqrt(s))."""
     free_lin_speed_m_s: float = 0.3
     """Prior std of the free motion's initial linear velocity (m/s)."""
