@@ -44,7 +44,93 @@ class FeaturesConfig:
     """Number of features kept alive (detection tops up to it)."""
     max_jump_m: float = 0.04
     """A tracked feature whose 3D position is further than this from its prediction (or from its
-    previous position when there is none) is rejected."""
+    previous position when there is none, or when it was re-tracked off its prediction) is
+    rejected."""
+
+    # Detection (Shi-Tomasi, cv2.goodFeaturesToTrack)
+    quality_level: float = 0.01
+    """Shi-Tomasi quality level: corners weaker than this fraction of the strongest are ignored."""
+    min_distance_px: float = 8.0
+    """Minimum pixel distance between features, new ones and existing ones alike."""
+    block_size: int = 5
+    """Shi-Tomasi block size (pixels) of the structure tensor."""
+    candidate_factor: float = 2.0
+    """Detection asks for this many candidates per free slot, so that the density policy can pick
+    the ones in the least dense regions."""
+    detect_min_free_fraction: float = 0.02
+    """Detection runs only when at least this fraction of max_features (and at least one slot) is
+    free: it saves the corner detector, the costliest step, on frames that lost almost nothing."""
+
+    # Tracking (pyramidal Lucas-Kanade, cv2.calcOpticalFlowPyrLK)
+    lk_window_px: int = 15
+    """LK window side (pixels, odd)."""
+    lk_pyramid_levels: int = 3
+    """Highest pyramid level (0 = no pyramid)."""
+    lk_max_iterations: int = 30
+    """LK iterations per pyramid level."""
+    lk_epsilon: float = 0.01
+    """LK stops when the update is smaller than this (pixels)."""
+    lk_min_eigen: float = 1e-4
+    """LK fails a feature whose spatial gradient matrix has a smaller normalised minimum
+    eigenvalue (untextured patch)."""
+    fb_max_error_px: float = 1.0
+    """A track whose backward track misses its start by more than this (pixels) is rejected."""
+    residual_factor: float = 3.0
+    """A track whose LK residual (mean absolute grey-level difference over the window) exceeds
+    this many times the frame's median residual is rejected (a forward-backward-consistent false
+    match on repetitive texture or an occluder; measured on the plane tests: true matches <= 7,
+    false ones >= 21 grey levels)."""
+    residual_floor: float = 10.0
+    """The residual threshold is never below this (grey levels), so that noise-free frames, whose
+    median residual is 0, do not reject good tracks."""
+    gate_sigma: float = 3.0
+    """Gate of a prediction: this many standard deviations of the projected prediction covariance
+    (plus pixel noise); a feature found outside it is re-tracked without the prediction."""
+    gate_min_px: float = 3.0
+    """The gate radius is never smaller than this (pixels)."""
+    border_px: int = 4
+    """Features closer than this to the image border are dropped (their LK window is clipped)."""
+
+    # Depth (masks, robust depth, covariance)
+    depth_min_m: float = 0.1
+    """Depths below this are treated as invalid (range of interest)."""
+    depth_max_m: float = 10.0
+    """Depths above this are treated as invalid (range of interest)."""
+    depth_edge_abs_m: float = 0.02
+    """A pixel is on a depth edge when the depth range of its 3x3 neighbourhood exceeds
+    ``depth_edge_abs_m + depth_edge_rel * z``; invalid neighbours count as an edge."""
+    depth_edge_rel: float = 0.02
+    """Depth-proportional part of the depth-edge threshold (noise grows with depth)."""
+    depth_edge_dilate_px: int = 7
+    """Depth edges and invalid depth are dilated by this many pixels before masking features.
+    Keep it at least half the LK window: a window that straddles an edge whose far side moves
+    differently drags the feature along (measured on the plane tests: 0.6 px drift at 5 px for a
+    15 px window, none at 7 px)."""
+    depth_window_px: int = 2
+    """Half side of the window whose median valid depth is a feature's depth (2 -> 5x5)."""
+    depth_min_valid_fraction: float = 0.5
+    """A feature whose depth window has fewer valid pixels than this fraction is rejected."""
+    depth_noise_coeff: float = 1.5e-3
+    """Depth noise model of structured-light sensors: sigma_z = depth_noise_coeff * z**2 (m)."""
+    pixel_sigma_px: float = 0.5
+    """Pixel noise (standard deviation, pixels) of a tracked feature's position."""
+
+    # Density policy (AVPED section 3.6, in 3D)
+    density_radius_m: float = 0.05
+    """Radius r of the sphere in which a feature's neighbours are counted (its density); at 1 m
+    when ``density_depth_scaled``."""
+    density_depth_scaled: bool = True
+    """Scale the sphere with the feature's depth (r * z / 1 m), so that density measures crowding
+    relative to what the camera resolves at that depth. With a fixed radius (the paper's), near
+    surfaces -- the parts being manipulated -- count as crowded against the far background and
+    are culled in its favour (on the plane test: 5 of 300 features on a rectangle covering 16 %
+    of the image at half the background's depth)."""
+    density_threshold_factor: float = 2.0
+    """A feature is over-dense when its neighbour count exceeds ceil(factor / N * sum of counts);
+    the paper's threshold is factor 2."""
+    max_cull_fraction: float = 0.02
+    """At most this fraction of max_features is culled for density per frame, so that level 2
+    never loses a large share of its support at once."""
 
 
 # ---------------------------------------------------------------------------------------------

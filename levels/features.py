@@ -1,0 +1,347 @@
+"""Level 1 of omip-py: Shi-Tomasi features tracked by pyramidal LK, guided by 3D predictions.
+
+Each frame, ``FeatureTracker.correct``:
+
+1. tracks every alive feature with one LK call, its initial position being the projection of
+   level 2's predicted 3D position where one exists (the previous position otherwise), and checks
+   it backwards (forward-backward error), on its LK residual, on the trackable mask (valid depth,
+   away from depth edges), on its robust depth and on its 3D jump from the prediction (or from
+   the previous position);
+2. re-tracks, in a second LK call from the previous position without the guess, every predicted
+   feature found outside its prediction's gate or rejected: if that succeeds it is passed up
+   flagged ``off_prediction`` (a part starting to move keeps its features this way);
+3. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
+   existing features, least dense regions in 3D first (``features_density``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from omip_py.levels.features_density import cull_over_dense, rank_candidates
+from omip_py.levels.features_depth import (
+    backproject_covariance,
+    pixel_gate_radius,
+    robust_depth,
+    trackable_mask,
+)
+
+from omip_py.config import FeaturesConfig
+from omip_py.errors import ConfigError
+from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
+
+__all__ = ["FeatureTracker"]
+
+
+def _check_config(config: FeaturesConfig) -> None:
+    problems = []
+    if config.max_features < 1:
+        problems.append("max_features must be >= 1")
+    if config.lk_window_px < 3 or config.lk_window_px % 2 == 0:
+        problems.append("lk_window_px must be an odd number >= 3")
+    if config.lk_pyramid_levels < 0:
+        problems.append("lk_pyramid_levels must be >= 0")
+    if config.max_jump_m <= 0 or config.fb_max_error_px <= 0:
+        problems.append("max_jump_m and fb_max_error_px must be > 0")
+    if not 0 < config.quality_level < 1:
+        problems.append("quality_level must be in (0, 1)")
+    if config.depth_min_m >= config.depth_max_m:
+        problems.append("depth_min_m must be below depth_max_m")
+    if config.candidate_factor < 1:
+        problems.append("candidate_factor must be >= 1")
+    if problems:
+        raise ConfigError("[features] " + "; ".join(problems))
+
+
+class FeatureTracker:
+    """Level 1: the tracked features of an RGB-D stream.
+
+    Args:
+        config: the level's settings (defaults when None).
+
+    Raises:
+        ConfigError: a setting is out of its range.
+    """
+
+    def __init__(self, config: FeaturesConfig | None = None) -> None:
+        self.config = config or FeaturesConfig()
+        _check_config(self.config)
+        c = self.config
+        self._win = (c.lk_window_px, c.lk_window_px)
+        self._criteria = (
+            cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+            c.lk_max_iterations,
+            c.lk_epsilon,
+        )
+        self._next_id = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every feature (the next frame starts afresh); ids are still never reused."""
+        self._grey: np.ndarray | None = None
+        self._shape: tuple[int, int] | None = None
+        self._ids = np.zeros(0, np.int64)
+        self._pixels = np.zeros((0, 2), np.float32)
+        self._points = np.zeros((0, 3))
+        self._ages = np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------------------------------
+    def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
+        """Track the features into ``frame`` and top them up.
+
+        Args:
+            frame: the new RGB-D frame.
+            prediction: level 2's predicted 3D positions (camera frame of ``frame``) and
+                covariances per feature id, or None.
+
+        Returns:
+            The features alive in ``frame``: survivors first (in their previous order), then the
+            new ones.
+        """
+        c = self.config
+        grey = frame.rgb if frame.rgb.ndim == 2 else cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+        mask = trackable_mask(frame.depth, c)
+        intr = frame.intrinsics
+        prev_ids = self._ids
+        if self._grey is None or self._shape != grey.shape or prev_ids.size == 0:
+            keep = np.zeros(prev_ids.size, bool)
+            pixels = np.zeros((0, 2), np.float32)
+            points = np.zeros((0, 3))
+            off = np.zeros(0, bool)
+        else:
+            keep, pixels, points, off = self._track(grey, frame, mask, prediction)
+        ids = prev_ids[keep]
+        ages = self._ages[keep] + 1
+
+        max_cull = int(math.floor(c.max_cull_fraction * c.max_features))
+        dense_keep = cull_over_dense(
+            points, ages, self._density_radius(points), c.density_threshold_factor, max_cull
+        )
+        ids, pixels, points, ages, off = (
+            ids[dense_keep],
+            pixels[dense_keep],
+            points[dense_keep],
+            ages[dense_keep],
+            off[dense_keep],
+        )
+
+        new_pixels, new_points = self._detect(grey, frame.depth, mask, intr, pixels, points)
+        new_ids = np.arange(self._next_id, self._next_id + new_pixels.shape[0], dtype=np.int64)
+        self._next_id += new_ids.size
+
+        ids = np.concatenate([ids, new_ids])
+        pixels = np.concatenate([pixels, new_pixels]).astype(np.float32)
+        points = np.concatenate([points, new_points])
+        ages = np.concatenate([ages, np.zeros(new_ids.size, np.int64)])
+        off = np.concatenate([off, np.zeros(new_ids.size, bool)])
+        covariances = backproject_covariance(intr, pixels.astype(float), points[:, 2], c)
+        lost_ids = np.setdiff1d(prev_ids, ids)
+
+        self._grey = grey
+        self._shape = grey.shape
+        self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
+        return FeatureSet(
+            frame_index=frame.index,
+            stamp=frame.stamp,
+            ids=ids,
+            pixels=pixels.astype(float),
+            points=points,
+            covariances=covariances,
+            ages=ages,
+            off_prediction=off,
+            new_ids=new_ids,
+            lost_ids=lost_ids,
+        )
+
+    # ------------------------------------------------------------------------------------------
+    def _density_radius(self, points: np.ndarray) -> np.ndarray:
+        """Density sphere radius (N,) of points (N, 3), scaled with depth when configured."""
+        c = self.config
+        if c.density_depth_scaled:
+            return c.density_radius_m * np.maximum(points[:, 2], c.depth_min_m)
+        return np.full(points.shape[0], c.density_radius_m)
+
+    def _lk(
+        self, src: np.ndarray, dst: np.ndarray, start: np.ndarray, guess: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One LK call from ``src`` to ``dst``: found positions (N, 2), success (N,), residual
+        (N,)."""
+        found, status, residual = cv2.calcOpticalFlowPyrLK(
+            src,
+            dst,
+            start.reshape(-1, 1, 2),
+            guess.reshape(-1, 1, 2).copy(),
+            winSize=self._win,
+            maxLevel=self.config.lk_pyramid_levels,
+            criteria=self._criteria,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            minEigThreshold=self.config.lk_min_eigen,
+        )
+        return found.reshape(-1, 2), status.reshape(-1).astype(bool), residual.reshape(-1)
+
+    def _verify(
+        self,
+        grey: np.ndarray,
+        frame: Frame,
+        mask: np.ndarray,
+        start: np.ndarray,
+        guess: np.ndarray,
+        reference: np.ndarray,
+        max_residual: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Track ``start`` (previous pixels) into the frame from ``guess`` and check the result.
+
+        Checks: LK status both ways, forward-backward error (the backward track seeded at the
+        start, mirroring the forward guess), LK residual, inside the image and on the trackable
+        mask, a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m``.
+
+        Args:
+            max_residual: residual threshold; None derives it from these tracks (``residual_factor``
+                times their median, at least ``residual_floor``).
+
+        Returns:
+            found pixels (N, 2), their 3D points (N, 3), a success mask (N,) and the residual
+            threshold used.
+        """
+        c = self.config
+        assert self._grey is not None
+        found, ok, residual = self._lk(self._grey, grey, start, guess)
+        back, ok_back, _ = self._lk(grey, self._grey, found, start)
+        ok &= ok_back
+        ok &= np.linalg.norm(back - start, axis=1) <= c.fb_max_error_px
+        if max_residual is None:
+            median = float(np.median(residual[ok])) if ok.any() else 0.0
+            max_residual = max(c.residual_floor, c.residual_factor * median)
+        ok &= residual <= max_residual
+        h, w = mask.shape
+        ok &= np.all(np.isfinite(found), axis=1)
+        found = np.where(np.isfinite(found), found, 0.0).astype(np.float32)
+        ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1) & (found[:, 1] >= 0)
+        ok &= found[:, 1] <= h - 1
+        cols = np.clip(np.rint(found[:, 0]).astype(np.int64), 0, w - 1)
+        rows = np.clip(np.rint(found[:, 1]).astype(np.int64), 0, h - 1)
+        ok &= mask[rows, cols] > 0
+        z, z_ok = robust_depth(frame.depth, found, c)
+        ok &= z_ok
+        points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
+        jump = np.linalg.norm(points - reference, axis=1)
+        ok &= jump <= c.max_jump_m
+        return found, points, ok, max_residual
+
+    def _track(
+        self,
+        grey: np.ndarray,
+        frame: Frame,
+        mask: np.ndarray,
+        prediction: FeaturePrediction | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Track the alive features into the frame.
+
+        Returns:
+            keep: (N,) bool over the previous features; and for the kept ones their pixels
+            (K, 2), 3D points (K, 3) and off-prediction flags (K,).
+        """
+        n = self._ids.size
+        start = self._pixels
+        guess = start.copy()
+        reference = self._points.copy()
+        has_pred = np.zeros(n, bool)
+        gate = np.zeros(n)
+        unusable = np.zeros(n, bool)
+        if prediction is not None and prediction.ids.size:
+            order = np.argsort(prediction.ids)
+            sorted_ids = prediction.ids[order]
+            pos = np.clip(np.searchsorted(sorted_ids, self._ids), 0, sorted_ids.size - 1)
+            matched = sorted_ids[pos] == self._ids
+            rows = order[pos[matched]]
+            pred_points = np.asarray(prediction.points, float)[rows]
+            pred_cov = np.asarray(prediction.covariances, float)[rows]
+            proj = frame.intrinsics.project(pred_points)
+            h, w = mask.shape
+            inside = np.all(np.isfinite(proj), axis=1)
+            inside &= np.all(np.isfinite(pred_points), axis=1)
+            proj = np.nan_to_num(proj, nan=-1.0)
+            inside &= (proj[:, 0] >= 0) & (proj[:, 0] <= w - 1)
+            inside &= (proj[:, 1] >= 0) & (proj[:, 1] <= h - 1)
+            idx = np.flatnonzero(matched)
+            good = idx[inside]
+            has_pred[good] = True
+            guess[good] = proj[inside]
+            reference[good] = pred_points[inside]
+            gate[good] = pixel_gate_radius(
+                frame.intrinsics, pred_points[inside], pred_cov[inside], self.config
+            )
+            # A prediction out of view or behind the camera cannot guide LK; a feature still
+            # found in view is away from its prediction.
+            unusable[idx[~inside]] = True
+
+        found, points, ok, max_residual = self._verify(grey, frame, mask, start, guess, reference)
+        in_gate = np.linalg.norm(found - guess, axis=1) <= gate
+        accepted = ok & (~has_pred | in_gate)
+        off = unusable & accepted
+
+        retrack = np.flatnonzero(has_pred & ~accepted)
+        if retrack.size:
+            s = start[retrack]
+            f2, p2, ok2, _ = self._verify(
+                grey, frame, mask, s, s, self._points[retrack], max_residual
+            )
+            good = retrack[ok2]
+            found[good], points[good] = f2[ok2], p2[ok2]
+            accepted[good] = True
+            off[good] = True
+        return accepted, found[accepted], points[accepted], off[accepted]
+
+    def _detect(
+        self,
+        grey: np.ndarray,
+        depth: np.ndarray,
+        mask: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        pixels: np.ndarray,
+        points: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """New features topping up to ``max_features``: pixels (M, 2) and 3D points (M, 3)."""
+        c = self.config
+        free = c.max_features - pixels.shape[0]
+        empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
+        min_free = max(1, int(math.ceil(c.detect_min_free_fraction * c.max_features)))
+        if free <= 0 or (free < min_free and pixels.shape[0] > 0):
+            return empty
+        det_mask = mask
+        if pixels.shape[0]:
+            h, w = mask.shape
+            taken = np.zeros_like(mask)
+            cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+            rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+            taken[rows, cols] = 255
+            # A square of side 2d+1 (separable, hence cheap) keeps every new corner at least d
+            # pixels from every existing feature.
+            d = int(math.ceil(c.min_distance_px))
+            taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
+            det_mask = cv2.bitwise_and(mask, cv2.bitwise_not(taken))
+        corners = cv2.goodFeaturesToTrack(
+            grey,
+            maxCorners=int(math.ceil(c.candidate_factor * free)),
+            qualityLevel=c.quality_level,
+            minDistance=c.min_distance_px,
+            mask=det_mask,
+            blockSize=c.block_size,
+        )
+        if corners is None:
+            return empty
+        corners = corners.reshape(-1, 2).astype(np.float32)
+        z, ok = robust_depth(depth, corners, c)
+        corners, z = corners[ok], z[ok]
+        cand_points = intrinsics.backproject(corners, z)
+        order = rank_candidates(
+            points,
+            cand_points,
+            self._density_radius(cand_points),
+            c.density_threshold_factor,
+            existing_radius=self._density_radius(points),
+        )[:free]
+        order = np.sort(order)  # keep corner-strength order among the chosen
+        return corners[order], cand_points[order]

@@ -1,0 +1,254 @@
+"""Level 1 on textured planes with exactly known motion: accuracy, rejection rules, predictions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from omip_py.levels.features import FeatureTracker
+from omip_py.levels.features_density import cull_over_dense, rank_candidates
+from omip_py.levels.features_depth import pixel_gate_radius
+from test_features_planes import INTRINSICS, Planes
+
+from omip_py.config import FeaturesConfig
+from omip_py.errors import ConfigError
+from omip_py.estimator import FeaturePrediction, FeatureSet
+
+
+class Track:
+    """Runs a tracker over planes frames and records where every feature started."""
+
+    def __init__(self, planes: Planes, config: FeaturesConfig | None = None) -> None:
+        self.planes = planes
+        self.tracker = FeatureTracker(config)
+        self.start: dict[int, tuple[int, np.ndarray]] = {}
+        self.sets: list[FeatureSet] = []
+
+    def step(self, k: int, prediction: FeaturePrediction | None = None) -> FeatureSet:
+        fs = self.tracker.correct(self.planes.frame(k), prediction)
+        new = np.isin(fs.ids, fs.new_ids)
+        for i, p in zip(fs.ids[new], fs.pixels[new], strict=True):
+            self.start[int(i)] = (k, p.copy())
+        self.sets.append(fs)
+        return fs
+
+    def errors(self, fs: FeatureSet, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per feature: 2D error to the true position, start label, label under the track."""
+        err, part, now = [], [], []
+        lab = self.planes.labels(k)
+        for i, p in zip(fs.ids, fs.pixels, strict=True):
+            k0, p0 = self.start[int(i)]
+            truth, lab0 = self.planes.true_pixels(p0[None], k0, k)
+            err.append(float(np.linalg.norm(truth[0] - p)))
+            part.append(int(lab0[0]))
+            now.append(int(lab[int(round(p[1])), int(round(p[0]))]))
+        return np.array(err), np.array(part), np.array(now)
+
+    def truth_prediction(self, fs: FeatureSet, k: int, sigma_m: float = 0.002) -> FeaturePrediction:
+        """Perfect prediction for frame k of the features of ``fs`` (taken at frame k - 1)."""
+        truth, part = self.planes.true_pixels(fs.pixels, k - 1, k)
+        z = np.where(part == 1, self.planes.z_fg, self.planes.z_bg)
+        if self.planes.fg_depth is not None:
+            z = np.where(part == 1, self.planes.fg_depth(k), z)
+        points = INTRINSICS.backproject(truth, z)
+        cov = np.repeat((sigma_m**2 * np.eye(3))[None], len(fs), axis=0)
+        return FeaturePrediction(fs.ids.copy(), points, cov)
+
+
+def static_prediction(fs: FeatureSet, sigma_m: float = 0.001) -> FeaturePrediction:
+    """Every feature predicted where it was."""
+    cov = np.repeat((sigma_m**2 * np.eye(3))[None], len(fs), axis=0)
+    return FeaturePrediction(fs.ids.copy(), fs.points.copy(), cov)
+
+
+def test_static_scene_keeps_every_feature_with_stable_ids():
+    run = Track(Planes())
+    first = run.step(0)
+    assert len(first) == 300 and len(first.new_ids) == 300 and first.lost_ids.size == 0
+    for k in range(1, 4):
+        fs = run.step(k, static_prediction(run.sets[-1]))
+        assert np.array_equal(fs.ids, first.ids)
+        assert np.all(fs.ages == k)
+        assert fs.new_ids.size == 0 and fs.lost_ids.size == 0 and not fs.off_prediction.any()
+        assert np.abs(fs.pixels - first.pixels).max() < 0.01
+
+
+@pytest.mark.parametrize("noise, bound_median, bound_p90", [(0.0, 0.05, 0.1), (4.0, 0.15, 0.3)])
+def test_translating_planes_tracked_subpixel(noise, bound_median, bound_p90):
+    planes = Planes(
+        fg_shift=lambda k: (2.3 * k, -1.4 * k), bg_shift=lambda k: (0.6 * k, 0.3 * k), noise=noise
+    )
+    run = Track(planes)
+    for k in range(6):
+        fs = run.step(k)
+    err, part, now = run.errors(fs, 5)
+    assert len(fs) >= 290
+    for p in (0, 1):
+        assert np.median(err[part == p]) < bound_median
+        assert np.percentile(err[part == p], 90) < bound_p90
+    # No feature slid onto the other plane.
+    assert np.all(part == now)
+
+
+def test_covered_background_features_are_rejected_not_dragged():
+    # The foreground slides 3 px a frame over static background features: they must be dropped
+    # (depth jump, depth edge), never tracked onto the occluder.
+    planes = Planes(fg_shift=lambda k: (3.0 * k, 0.0))
+    run = Track(planes)
+    for k in range(12):
+        fs = run.step(k)
+        err, part, now = run.errors(fs, k)
+        assert np.all(part == now), f"frame {k}: {np.sum(part != now)} tracks jumped plane"
+        assert np.all(err < 0.3)
+    assert sum(s.lost_ids.size for s in run.sets) > 5  # background really got covered
+
+
+def test_large_jump_found_with_prediction_and_rejected_without():
+    planes = Planes(fg_shift=lambda k: (40.0 * k, 0.0))
+    guided, blind = Track(planes), Track(planes)
+    g0, b0 = guided.step(0), blind.step(0)
+    n_fg = int(np.sum(guided.errors(g0, 0)[1] == 1))
+    assert n_fg > 30
+    g1 = guided.step(1, guided.truth_prediction(g0, 1))
+    b1 = blind.step(1)
+    err, part, now = guided.errors(g1, 1)
+    kept_fg = np.isin(g0.ids[guided.errors(g0, 0)[1] == 1], g1.ids).mean()
+    assert kept_fg > 0.9
+    assert np.median(err) < 0.05 and np.all(part == now)
+    assert not g1.off_prediction.any()
+    # Without a guess a 40 px (7.6 cm) jump is lost, and nothing wrong is passed up instead.
+    err_b, part_b, now_b = blind.errors(b1, 1)
+    assert np.isin(b0.ids[blind.errors(b0, 0)[1] == 1], b1.ids).mean() < 0.1
+    assert np.all(err_b[np.isin(b1.ids, b0.ids)] < 0.3)
+
+
+def test_feature_leaving_its_prediction_is_retracked_and_flagged():
+    # The rectangle starts to move 6 px (1.1 cm) a frame while the predictions say static.
+    planes = Planes(fg_shift=lambda k: (6.0 * max(k - 1, 0), 0.0))
+    run = Track(planes)
+    run.step(0)
+    for k in range(1, 5):
+        prev = run.sets[-1]
+        fs = run.step(k, static_prediction(prev))
+    first_fg = run.sets[0].ids[run.errors(run.sets[0], 0)[1] == 1]
+    kept = np.isin(first_fg, fs.ids)
+    assert kept.mean() > 0.9
+    err, part, now = run.errors(fs, 4)
+    assert np.median(err) < 0.05 and np.all(part == now)
+    # Flagged exactly where the truth left the prediction: the moving part, not the background.
+    old = fs.ages > 0
+    assert np.all(fs.off_prediction[old] == (part[old] == 1))
+
+
+def test_depth_jump_rejected_against_reference():
+    # Same image, but the rectangle's depth jumps by 10 cm: a 3D jump over 4 cm.
+    planes = Planes(fg_depth=lambda k: 1.0 if k == 0 else 1.1)
+    blind, guided = Track(planes), Track(planes)
+    b0, g0 = blind.step(0), guided.step(0)
+    fg0 = b0.ids[blind.errors(b0, 0)[1] == 1]
+    b1 = blind.step(1)
+    g1 = guided.step(1, guided.truth_prediction(g0, 1))
+    assert not np.isin(fg0, b1.ids).any()
+    assert np.isin(fg0, g1.ids).all()
+    fg1 = np.isin(g1.ids, fg0)
+    assert np.allclose(g1.points[fg1, 2], 1.1, atol=1e-6)
+
+
+def _distance_to_box(pixels: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """Distance (N,) of pixels to the outline of a box (x0, y0, x1, y1), inside or outside."""
+    x0, y0, x1, y1 = box
+    u, v = pixels[:, 0], pixels[:, 1]
+    inside = (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
+    dx = np.maximum.reduce([x0 - u, np.zeros_like(u), u - (x1 - 1)])
+    dy = np.maximum.reduce([y0 - v, np.zeros_like(v), v - (y1 - 1)])
+    outside = np.hypot(dx, dy)
+    inner = np.minimum.reduce([u - x0, x1 - 1 - u, v - y0, y1 - 1 - v])
+    return np.where(inside, inner, outside)
+
+
+def test_no_feature_on_depth_edges_or_invalid_depth():
+    invalid = (40, 40, 160, 120)
+    planes = Planes(invalid_rect=invalid)
+    fs = Track(planes).step(0)
+    assert len(fs) == 300
+    margin = FeaturesConfig().depth_edge_dilate_px
+    assert np.all(_distance_to_box(fs.pixels, planes.fg_rect) >= margin)
+    inside_invalid = _distance_to_box(fs.pixels, invalid)
+    u, v = fs.pixels[:, 0], fs.pixels[:, 1]
+    in_box = (u >= 40) & (u < 160) & (v >= 40) & (v < 120)
+    assert not in_box.any() and np.all(inside_invalid >= margin)
+    assert np.all(np.isfinite(fs.points))
+
+
+def test_ids_unique_and_never_reused():
+    # The rectangle slides out of view: features are lost and replaced every frame.
+    planes = Planes(fg_shift=lambda k: (25.0 * k, 0.0))
+    run = Track(planes, FeaturesConfig(detect_min_free_fraction=0.0))
+    seen: set[int] = set()
+    prev = None
+    for k in range(8):
+        if k == 5:
+            run.tracker.reset()
+            prev = None
+        pred = run.truth_prediction(prev, k) if prev is not None else None
+        fs = run.step(k, pred)
+        assert len(set(fs.ids.tolist())) == len(fs)
+        assert not (set(fs.new_ids.tolist()) & seen)
+        if prev is not None:
+            assert set(fs.lost_ids.tolist()) == set(prev.ids.tolist()) - set(fs.ids.tolist())
+        seen |= set(fs.new_ids.tolist())
+        assert set(fs.ids.tolist()) <= seen
+        assert len(fs) == 300  # topped up every frame
+        prev = fs
+    assert sum(s.lost_ids.size for s in run.sets) > 40
+
+
+def test_covariance_follows_the_depth_noise_model():
+    fs = Track(Planes()).step(0)
+    cov = fs.covariances
+    assert np.allclose(cov, np.transpose(cov, (0, 2, 1)))
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    z = fs.points[:, 2]
+    assert set(np.unique(z)) == {1.0, 2.0}
+    sigma_z = 1.5e-3 * z**2
+    assert np.allclose(np.sqrt(cov[:, 2, 2]), sigma_z, rtol=1e-9)
+    # x = (u - cx) z / fx: 0.5 px of pixel noise at depth z plus the ray's share of depth noise.
+    ray = (fs.pixels[:, 0] - INTRINSICS.cx) / INTRINSICS.fx
+    expected_xx = (0.5 * z / INTRINSICS.fx) ** 2 + (ray * sigma_z) ** 2
+    assert np.allclose(cov[:, 0, 0], expected_xx, rtol=1e-9)
+    assert np.allclose(cov[:, 0, 2], ray * sigma_z**2, rtol=1e-9)
+
+
+def test_gate_radius_from_projected_covariance():
+    cfg = FeaturesConfig()
+    point = np.array([[0.0, 0.0, 1.0]])
+    lateral = np.diag([0.01**2, 0.0, 0.0])[None]  # 1 cm at 1 m: 5.25 px
+    r = pixel_gate_radius(INTRINSICS, point, lateral, cfg)
+    assert r[0] == pytest.approx(3.0 * np.hypot(5.25, 0.5))
+    tiny = np.zeros((1, 3, 3))
+    assert pixel_gate_radius(INTRINSICS, point, tiny, cfg)[0] == pytest.approx(3.0)
+
+
+def test_density_culls_the_crowded_region_only():
+    rng = np.random.default_rng(0)
+    sparse = rng.uniform(-1.0, 1.0, (200, 3))
+    crowd = rng.normal(0.0, 0.01, (40, 3)) + [2.0, 0.0, 0.0]
+    points = np.concatenate([sparse, crowd])
+    # Counts: ~1 in the sparse cube, 40 in the crowd; threshold ceil(2 * 1800 / 240) = 15.
+    keep = cull_over_dense(points, np.zeros(len(points)), 0.05, 2.0, max_cull=100)
+    assert keep[:200].all()
+    assert keep[200:].sum() == 15
+    capped = cull_over_dense(points, np.zeros(len(points)), 0.05, 2.0, max_cull=10)
+    assert capped[:200].all() and (~capped[200:]).sum() == 10
+    # Candidates: the sparse-region ones first, the crowded ones left out.
+    cands = np.array([[2.0, 0.0, 0.0], [5.0, 5.0, 5.0], [2.005, 0.0, 0.0]])
+    order = rank_candidates(points, cands, 0.05, 2.0)
+    assert order.tolist() == [1]
+
+
+def test_many_features_and_bad_settings():
+    fs = Track(Planes(), FeaturesConfig(max_features=2000, min_distance_px=5.0)).step(0)
+    assert len(fs) >= 1900
+    with pytest.raises(ConfigError, match="lk_window_px"):
+        FeatureTracker(FeaturesConfig(lk_window_px=20))
+    with pytest.raises(ConfigError, match="max_features"):
+        FeatureTracker(FeaturesConfig(max_features=0))
