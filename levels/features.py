@@ -4,13 +4,13 @@ Each frame, ``FeatureTracker.correct``:
 
 1. tracks every alive feature with one LK call, its initial position being the projection of
    level 2's predicted 3D position where one exists (the previous position otherwise), and checks
-   it backwards (forward-backward error), on its LK residual, on the trackable mask (valid depth,
-   away from depth edges), on its robust depth and on its 3D jump from the prediction (or from
-   the previous position);
+   it on its LK residual, on the trackable mask (valid depth, away from depth edges), on its
+   robust depth and on its 3D jump from the prediction (or from the previous position);
 2. re-tracks, in a second LK call from the previous position without the guess, every predicted
    feature found outside its prediction's gate or rejected: if that succeeds it is passed up
    flagged ``off_prediction`` (a part starting to move keeps its features this way);
-3. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
+3. checks every surviving track backwards in a third LK call (forward-backward error);
+4. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
    existing features, least dense regions in 3D first (``features_density``).
 """
 
@@ -20,7 +20,7 @@ import math
 
 import cv2
 import numpy as np
-from omip_py.levels.features_density import cull_over_dense, rank_candidates
+from omip_py.levels.features_density import cull_over_dense, depth_normalised, rank_candidates
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
@@ -41,8 +41,8 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("max_features must be >= 1")
     if config.lk_window_px < 3 or config.lk_window_px % 2 == 0:
         problems.append("lk_window_px must be an odd number >= 3")
-    if config.lk_pyramid_levels < 0:
-        problems.append("lk_pyramid_levels must be >= 0")
+    if config.lk_pyramid_levels < 0 or config.fb_pyramid_levels < 0:
+        problems.append("lk_pyramid_levels and fb_pyramid_levels must be >= 0")
     if config.max_jump_m <= 0 or config.fb_max_error_px <= 0:
         problems.append("max_jump_m and fb_max_error_px must be > 0")
     if not 0 < config.quality_level < 1:
@@ -117,7 +117,11 @@ class FeatureTracker:
 
         max_cull = int(math.floor(c.max_cull_fraction * c.max_features))
         dense_keep = cull_over_dense(
-            points, ages, self._density_radius(points), c.density_threshold_factor, max_cull
+            self._density_space(points),
+            ages,
+            c.density_radius_m,
+            c.density_threshold_factor,
+            max_cull,
         )
         ids, pixels, points, ages, off = (
             ids[dense_keep],
@@ -156,15 +160,12 @@ class FeatureTracker:
         )
 
     # ------------------------------------------------------------------------------------------
-    def _density_radius(self, points: np.ndarray) -> np.ndarray:
-        """Density sphere radius (N,) of points (N, 3), scaled with depth when configured."""
-        c = self.config
-        if c.density_depth_scaled:
-            return c.density_radius_m * np.maximum(points[:, 2], c.depth_min_m)
-        return np.full(points.shape[0], c.density_radius_m)
+    def _density_space(self, points: np.ndarray) -> np.ndarray:
+        """Coordinates (N, 3) in which density is counted with a fixed radius."""
+        return depth_normalised(points) if self.config.density_depth_scaled else points
 
     def _lk(
-        self, src: np.ndarray, dst: np.ndarray, start: np.ndarray, guess: np.ndarray
+        self, src: np.ndarray, dst: np.ndarray, start: np.ndarray, guess: np.ndarray, levels: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One LK call from ``src`` to ``dst``: found positions (N, 2), success (N,), residual
         (N,)."""
@@ -174,61 +175,42 @@ class FeatureTracker:
             start.reshape(-1, 1, 2),
             guess.reshape(-1, 1, 2).copy(),
             winSize=self._win,
-            maxLevel=self.config.lk_pyramid_levels,
+            maxLevel=levels,
             criteria=self._criteria,
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
             minEigThreshold=self.config.lk_min_eigen,
         )
         return found.reshape(-1, 2), status.reshape(-1).astype(bool), residual.reshape(-1)
 
-    def _verify(
+    def _check(
         self,
-        grey: np.ndarray,
         frame: Frame,
         mask: np.ndarray,
-        start: np.ndarray,
-        guess: np.ndarray,
+        found: np.ndarray,
+        ok: np.ndarray,
         reference: np.ndarray,
-        max_residual: float | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Track ``start`` (previous pixels) into the frame from ``guess`` and check the result.
-
-        Checks: LK status both ways, forward-backward error (the backward track seeded at the
-        start, mirroring the forward guess), LK residual, inside the image and on the trackable
-        mask, a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m``.
-
-        Args:
-            max_residual: residual threshold; None derives it from these tracks (``residual_factor``
-                times their median, at least ``residual_floor``).
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Check tracked pixels against the frame: inside the image and on the trackable mask,
+        a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m``.
 
         Returns:
-            found pixels (N, 2), their 3D points (N, 3), a success mask (N,) and the residual
-            threshold used.
+            the pixels (N, 2) (zeros where non-finite), their 3D points (N, 3) and ``ok`` (N,)
+            with the failures removed.
         """
         c = self.config
-        assert self._grey is not None
-        found, ok, residual = self._lk(self._grey, grey, start, guess)
-        back, ok_back, _ = self._lk(grey, self._grey, found, start)
-        ok &= ok_back
-        ok &= np.linalg.norm(back - start, axis=1) <= c.fb_max_error_px
-        if max_residual is None:
-            median = float(np.median(residual[ok])) if ok.any() else 0.0
-            max_residual = max(c.residual_floor, c.residual_factor * median)
-        ok &= residual <= max_residual
         h, w = mask.shape
-        ok &= np.all(np.isfinite(found), axis=1)
+        ok = ok & np.all(np.isfinite(found), axis=1)
         found = np.where(np.isfinite(found), found, 0.0).astype(np.float32)
-        ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1) & (found[:, 1] >= 0)
-        ok &= found[:, 1] <= h - 1
+        ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1)
+        ok &= (found[:, 1] >= 0) & (found[:, 1] <= h - 1)
         cols = np.clip(np.rint(found[:, 0]).astype(np.int64), 0, w - 1)
         rows = np.clip(np.rint(found[:, 1]).astype(np.int64), 0, h - 1)
         ok &= mask[rows, cols] > 0
         z, z_ok = robust_depth(frame.depth, found, c)
         ok &= z_ok
         points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
-        jump = np.linalg.norm(points - reference, axis=1)
-        ok &= jump <= c.max_jump_m
-        return found, points, ok, max_residual
+        ok &= np.linalg.norm(points - reference, axis=1) <= c.max_jump_m
+        return found, points, ok
 
     def _track(
         self,
@@ -239,10 +221,18 @@ class FeatureTracker:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Track the alive features into the frame.
 
+        Three LK calls at most: forward from the guesses (every feature), forward without them
+        (the features found outside their gate or rejected), and one backward check of every
+        surviving track, seeded at its previous position (mirroring the forward guess) and
+        therefore short (``fb_pyramid_levels``).
+
         Returns:
             keep: (N,) bool over the previous features; and for the kept ones their pixels
             (K, 2), 3D points (K, 3) and off-prediction flags (K,).
         """
+        c = self.config
+        prev_grey = self._grey
+        assert prev_grey is not None
         n = self._ids.size
         start = self._pixels
         guess = start.copy()
@@ -271,28 +261,40 @@ class FeatureTracker:
             guess[good] = proj[inside]
             reference[good] = pred_points[inside]
             gate[good] = pixel_gate_radius(
-                frame.intrinsics, pred_points[inside], pred_cov[inside], self.config
+                frame.intrinsics, pred_points[inside], pred_cov[inside], c
             )
             # A prediction out of view or behind the camera cannot guide LK; a feature still
             # found in view is away from its prediction.
             unusable[idx[~inside]] = True
 
-        found, points, ok, max_residual = self._verify(grey, frame, mask, start, guess, reference)
+        found, ok, residual = self._lk(prev_grey, grey, start, guess, c.lk_pyramid_levels)
+        median = float(np.median(residual[ok])) if ok.any() else 0.0
+        max_residual = max(c.residual_floor, c.residual_factor * median)
+        ok &= residual <= max_residual
+        found, points, ok = self._check(frame, mask, found, ok, reference)
         in_gate = np.linalg.norm(found - guess, axis=1) <= gate
-        accepted = ok & (~has_pred | in_gate)
-        off = unusable & accepted
+        candidate = ok & (~has_pred | in_gate)
+        off = unusable.copy()
 
-        retrack = np.flatnonzero(has_pred & ~accepted)
+        retrack = np.flatnonzero(has_pred & ~candidate)
         if retrack.size:
             s = start[retrack]
-            f2, p2, ok2, _ = self._verify(
-                grey, frame, mask, s, s, self._points[retrack], max_residual
-            )
+            f2, ok2, res2 = self._lk(prev_grey, grey, s, s, c.lk_pyramid_levels)
+            ok2 &= res2 <= max_residual
+            f2, p2, ok2 = self._check(frame, mask, f2, ok2, self._points[retrack])
             good = retrack[ok2]
             found[good], points[good] = f2[ok2], p2[ok2]
-            accepted[good] = True
-            off[good] = True
-        return accepted, found[accepted], points[accepted], off[accepted]
+            candidate[good] = True
+            off[good] = np.linalg.norm(f2[ok2] - guess[good], axis=1) > gate[good]
+
+        cand = np.flatnonzero(candidate)
+        if cand.size:
+            back, ok_back, _ = self._lk(
+                grey, prev_grey, found[cand], start[cand], c.fb_pyramid_levels
+            )
+            ok_back &= np.linalg.norm(back - start[cand], axis=1) <= c.fb_max_error_px
+            candidate[cand[~ok_back]] = False
+        return candidate, found[candidate], points[candidate], off[candidate]
 
     def _detect(
         self,
@@ -337,11 +339,10 @@ class FeatureTracker:
         corners, z = corners[ok], z[ok]
         cand_points = intrinsics.backproject(corners, z)
         order = rank_candidates(
-            points,
-            cand_points,
-            self._density_radius(cand_points),
+            self._density_space(points),
+            self._density_space(cand_points),
+            c.density_radius_m,
             c.density_threshold_factor,
-            existing_radius=self._density_radius(points),
         )[:free]
         order = np.sort(order)  # keep corner-strength order among the chosen
         return corners[order], cand_points[order]

@@ -73,6 +73,10 @@ class FeaturesConfig:
     lk_min_eigen: float = 1e-4
     """LK fails a feature whose spatial gradient matrix has a smaller normalised minimum
     eigenvalue (untextured patch)."""
+    fb_pyramid_levels: int = 1
+    """Highest pyramid level of the backward (checking) track: it starts at the feature's
+    previous position, where a good track ends, so it needs no coarse levels (halves its cost
+    against ``lk_pyramid_levels`` = 3)."""
     fb_max_error_px: float = 1.0
     """A track whose backward track misses its start by more than this (pixels) is rejected."""
     residual_factor: float = 3.0
@@ -120,8 +124,9 @@ class FeaturesConfig:
     """Radius r of the sphere in which a feature's neighbours are counted (its density); at 1 m
     when ``density_depth_scaled``."""
     density_depth_scaled: bool = True
-    """Scale the sphere with the feature's depth (r * z / 1 m), so that density measures crowding
-    relative to what the camera resolves at that depth. With a fixed radius (the paper's), near
+    """Scale the sphere with the feature's depth (radius r * z / 1 m, counted in the coordinates
+    (x/z, y/z, ln z)), so that density measures crowding relative to what the camera resolves at
+    that depth. With a fixed radius (the paper's), near
     surfaces -- the parts being manipulated -- count as crowded against the far background and
     are culled in its favour (on the plane test: 5 of 300 features on a rectangle covering 16 %
     of the image at half the background's depth)."""
