@@ -8,7 +8,8 @@ Each frame, ``FeatureTracker.correct``:
    robust depth and on its 3D jump from the prediction (or from the previous position);
 2. re-tracks, in a second LK call from the previous position without the guess, every predicted
    feature found outside its prediction's gate or rejected: if that succeeds it is passed up
-   flagged ``off_prediction`` (a part starting to move keeps its features this way);
+   flagged ``off_prediction`` (a part starting to move keeps its features this way); a guided
+   track that passed its checks outside the gate is kept, flagged, when the re-track fails;
 3. checks every surviving track backwards in a third LK call (forward-backward error);
 4. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
    existing features, least dense regions in 3D first (``features_density``).
@@ -286,6 +287,11 @@ class FeatureTracker:
             found[good], points[good] = f2[ok2], p2[ok2]
             candidate[good] = True
             off[good] = np.linalg.norm(f2[ok2] - guess[good], axis=1) > gate[good]
+            # A guided track that passed every check but left the gate is kept (flagged) when the
+            # re-track fails: a fast part whose prediction is a few pixels off keeps its features.
+            fallback = retrack[~ok2 & ok[retrack]]
+            candidate[fallback] = True
+            off[fallback] = True
 
         cand = np.flatnonzero(candidate)
         if cand.size:

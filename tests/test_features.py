@@ -139,6 +139,25 @@ def test_feature_leaving_its_prediction_is_retracked_and_flagged():
     assert np.all(fs.off_prediction[old] == (part[old] == 1))
 
 
+def test_fast_part_with_slightly_wrong_prediction_keeps_its_features():
+    # 35 px (6.7 cm) a frame: beyond the re-track's 4 cm jump limit. The prediction is 5 px off
+    # (outside its 3.5 px gate), yet the guided track converges onto the truth: kept, flagged.
+    planes = Planes(fg_shift=lambda k: (35.0 * k, 0.0))
+    run = Track(planes)
+    f0 = run.step(0)
+    fg0 = f0.ids[run.errors(f0, 0)[1] == 1]
+    pred = run.truth_prediction(f0, 1)
+    shifted = INTRINSICS.backproject(
+        INTRINSICS.project(pred.points) + [5.0, 0.0], pred.points[:, 2]
+    )
+    f1 = run.step(1, FeaturePrediction(pred.ids, shifted, pred.covariances))
+    kept = np.isin(f1.ids, fg0)
+    assert kept.sum() > 0.9 * fg0.size
+    err, part, now = run.errors(f1, 1)
+    assert np.median(err[kept]) < 0.05 and np.all(part == now)
+    assert f1.off_prediction[kept].all()
+
+
 def test_depth_jump_rejected_against_reference():
     # Same image, but the rectangle's depth jumps by 10 cm: a 3D jump over 4 cm.
     planes = Planes(fg_depth=lambda k: 1.0 if k == 0 else 1.1)
