@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from omip_py.levels.features import FeatureTracker
-from omip_py.levels.features_density import cull_over_dense, rank_candidates
-from omip_py.levels.features_depth import pixel_gate_radius
 from test_features_planes import INTRINSICS, Planes
 
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
-from omip_py.estimator import FeaturePrediction, FeatureSet
+from omip_py.estimator import FeaturePrediction, FeatureSet, Frame
+from omip_py.levels.features import FeatureTracker
+from omip_py.levels.features_density import cull_over_dense, rank_candidates
+from omip_py.levels.features_depth import pixel_gate_radius
 
 
 class Track:
@@ -271,3 +271,19 @@ def test_many_features_and_bad_settings():
         FeatureTracker(FeaturesConfig(lk_window_px=20))
     with pytest.raises(ConfigError, match="max_features"):
         FeatureTracker(FeaturesConfig(max_features=0))
+
+
+def test_blank_or_depthless_frames_give_empty_sets_and_recover():
+    planes = Planes()
+    good = planes.frame(0)
+    blank = Frame(1, 0.1, np.full_like(good.rgb, 128), good.depth, INTRINSICS)
+    no_depth = Frame(2, 0.2, good.rgb, np.full_like(good.depth, np.nan), INTRINSICS)
+    tracker = FeatureTracker()
+    assert len(tracker.correct(blank, None)) == 0
+    # Predictions for unknown ids are ignored.
+    stray = FeaturePrediction(np.array([12345]), np.array([[0.0, 0.0, 1.0]]), np.eye(3)[None])
+    assert len(tracker.correct(no_depth, stray)) == 0
+    first = tracker.correct(good, None)
+    assert len(first) == 300
+    lost = tracker.correct(no_depth, None)
+    assert len(lost) == 0 and set(lost.lost_ids.tolist()) == set(first.ids.tolist())
