@@ -21,6 +21,10 @@ import math
 
 import cv2
 import numpy as np
+
+from omip_py.config import FeaturesConfig
+from omip_py.errors import ConfigError
+from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, rank_candidates
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -28,10 +32,6 @@ from omip_py.levels.features_depth import (
     robust_depth,
     trackable_mask,
 )
-
-from omip_py.config import FeaturesConfig
-from omip_py.errors import ConfigError
-from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
 
 __all__ = ["FeatureTracker"]
 

@@ -8,15 +8,27 @@ import numpy as np
 from omip_py.config import FeaturesConfig
 from omip_py.estimator import CameraIntrinsics
 
-__all__ = ["trackable_mask", "robust_depth", "backproject_covariance", "pixel_gate_radius"]
+__all__ = [
+    "edge_threshold",
+    "trackable_mask",
+    "robust_depth",
+    "backproject_covariance",
+    "pixel_gate_radius",
+]
+
+
+def edge_threshold(z: np.ndarray, config: FeaturesConfig) -> np.ndarray:
+    """Depth range (m) above which a neighbourhood at depth z (N,) straddles a depth edge."""
+    return config.depth_edge_abs_m + config.depth_edge_sigmas * config.depth_noise_coeff * z**2
 
 
 def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     """Pixels where a feature may live: valid depth in range, away from depth edges.
 
     A pixel is on a depth edge when the depth range (max - min) of its 3x3 neighbourhood exceeds
-    ``depth_edge_abs_m + depth_edge_rel * z``; an invalid neighbour makes an edge too. Edges and
-    invalid pixels are dilated by ``depth_edge_dilate_px`` (a square).
+    ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2`` (a multiple of the depth
+    noise); an invalid neighbour makes an edge too. Edges and invalid pixels are dilated by
+    ``depth_edge_dilate_px`` (a square).
 
     Args:
         depth: (H, W) float32 metres, NaN where invalid.
@@ -31,7 +43,8 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     z = np.zeros_like(depth, dtype=np.float32)
     cv2.copyTo(depth.astype(np.float32, copy=False), valid, z)
     z_range = cv2.morphologyEx(z, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
-    excess = cv2.addWeighted(z_range, 1.0, z, -config.depth_edge_rel, 0.0)
+    noise_scale = config.depth_edge_sigmas * config.depth_noise_coeff
+    excess = cv2.addWeighted(z_range, 1.0, cv2.multiply(z, z), -noise_scale, 0.0)
     good = cv2.bitwise_and(cv2.compare(excess, config.depth_edge_abs_m, cv2.CMP_LE), valid)
     r = int(config.depth_edge_dilate_px)
     if r > 0:
@@ -89,7 +102,7 @@ def robust_depth(
     idx = np.arange(n)
     z = 0.5 * (srt[idx, lo] + srt[idx, hi])
     spread = srt[idx, np.clip(count - 1, 0, None)] - srt[idx, 0]
-    limit = config.depth_edge_abs_m + config.depth_edge_rel * z
+    limit = edge_threshold(z, config)
     ok = (count >= config.depth_min_valid_fraction * win.shape[1]) & (count > 0)
     ok &= spread <= limit
     z = np.where(ok, z, np.nan)

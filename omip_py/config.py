@@ -102,9 +102,12 @@ class FeaturesConfig:
     """Depths above this are treated as invalid (range of interest)."""
     depth_edge_abs_m: float = 0.02
     """A pixel is on a depth edge when the depth range of its 3x3 neighbourhood exceeds
-    ``depth_edge_abs_m + depth_edge_rel * z``; invalid neighbours count as an edge."""
-    depth_edge_rel: float = 0.02
-    """Depth-proportional part of the depth-edge threshold (noise grows with depth)."""
+    ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2``; invalid neighbours count
+    as an edge. The same limit rejects a feature whose depth window spans a wider range."""
+    depth_edge_sigmas: float = 6.0
+    """Depth-noise standard deviations added to the depth-edge threshold, so that noise, which
+    grows with z**2, is not taken for edges far away (the range of 25 Gaussian samples is about
+    4 sigma)."""
     depth_edge_dilate_px: int = 7
     """Depth edges and invalid depth are dilated by this many pixels before masking features.
     Keep it at least half the LK window: a window that straddles an edge whose far side moves
