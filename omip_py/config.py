@@ -55,11 +55,75 @@ class RigidBodiesConfig:
     """Level 2: one EKF per rigid body, RANSAC fallback, static environment, body birth."""
 
     min_features: int = 15
-    """A body is valid while at least this many features support it."""
+    """A body is valid while at least this many features support it (seed 003); a segment needs as
+    many to become a body."""
     ransac_error_m: float = 0.02
     """Mean corrected feature error above which the RANSAC fallback re-estimates the motion."""
     seed: int = 0
     """Seed of every random choice of the level (RANSAC)."""
+    use_ransac_fallback: bool = True
+    """Re-estimate a body by RANSAC when its EKF correction fails (off only for ablations)."""
+    ransac_iterations: int = 100
+    """Number of 3-point samples of every RANSAC fit (body fallback, birth, camera motion)."""
+    ransac_threshold_m: float = 0.01
+    """Inlier distance of the body-fallback and birth RANSAC fits."""
+    gate_chi2: float = 11.34
+    """Squared Mahalanobis gate of a feature against a predicted body (chi-square, 3 dof, 99 %)."""
+    hypothesis_tie_fraction: float = 0.02
+    """Motion hypotheses whose inlier counts differ by at most this fraction of the body's features
+    are ranked by likelihood instead."""
+    accel_noise_rot: float = 3.0
+    """Process noise: white angular-acceleration density of a body, rad/s^2 per sqrt(Hz)."""
+    accel_noise_lin: float = 1.0
+    """Process noise: white linear-acceleration density of a body, m/s^2 per sqrt(Hz)."""
+    feature_model_std_m: float = 0.003
+    """Model error added to every feature's covariance (tracking drift, body-coordinate error)."""
+    max_independent_features: int = 30
+    """Features are correlated, not independent exact measurements: a body's update carries at most
+    the information of this many features."""
+    pose_cov_floor_m: float = 0.003
+    """Floor (1 sigma, m) added to every reported body-pose translation variance."""
+    pose_cov_floor_deg: float = 1.0
+    """Floor (1 sigma, degrees) added to every reported body-pose rotation variance."""
+    reset_pose_std_m: float = 0.01
+    """Translation std (m) of a body's pose covariance after birth or a RANSAC reset."""
+    reset_pose_std_deg: float = 3.0
+    """Rotation std (degrees) of a body's pose covariance after birth or a RANSAC reset."""
+    reset_twist_std_lin: float = 0.3
+    """Linear-velocity std (m/s) of a body's twist covariance after birth or a RANSAC reset."""
+    reset_twist_std_rot: float = 1.0
+    """Angular-velocity std (rad/s) of a body's twist covariance after birth or a RANSAC reset."""
+    retire_after_frames: int = 3
+    """A body below ``min_features`` for this many consecutive frames is retired, features freed."""
+    max_feature_misses: int = 2
+    """A feature outside its body's gate for more than this many consecutive frames is freed."""
+    body_coordinate_memory: int = 20
+    """Body-frame coordinates of a feature are the mean of its first this-many observations
+    inside the gate (fixed afterwards, so that a body is not dragged by a feature leaving it)."""
+    assign_window: int = 8
+    """Frames of track a free feature needs before it can join a body."""
+    assign_confidence: float = 0.99
+    """Chi-square confidence of the gate a free feature's track must pass to join a body."""
+    assign_margin: float = 2.0
+    """A free feature joins the best-explaining body only if the second best has a track
+    chi-square at least this many times larger (else it stays free: ambiguous)."""
+    history_frames: int = 30
+    """Frames of feature history kept (the longest window a birth trajectory can span)."""
+    segment_every: int = 5
+    """Frames between two segmentations (AVPED) of the free and static features."""
+    birth_min_translation_m: float = 0.03
+    """A segment must have moved at least this far (centroid) or rotated ``birth_min_rotation_deg``
+    over the window to become a body."""
+    birth_min_rotation_deg: float = 6.0
+    """See ``birth_min_translation_m``."""
+    birth_max_per_segment: int = 3
+    """Rigid groups tried within one segment (a segment may hold static points and moving parts)."""
+    birth_velocity_frames: int = 3
+    """A newborn body's twist is the mean over its last this-many frames of trajectory."""
+    camera_threshold_m: float = 0.02
+    """Inlier distance of the camera-motion RANSAC over the static features."""
+    camera_min_features: int = 12
+    """Fewer static inliers than this and the camera pose is extrapolated (constant velocity)."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,75 @@
+"""The camera's pose in camera0 from the static body's features, and its extrapolation."""
+
+from __future__ import annotations
+
+import numpy as np
+from omip_py.models import se3
+from omip_py.models.rigid_fit import RansacResult, ransac_rigid
+
+__all__ = ["estimate_camera_pose", "extrapolate_pose"]
+
+
+def estimate_camera_pose(
+    points_c0: np.ndarray,
+    points_ck: np.ndarray,
+    covs_ck: np.ndarray,
+    threshold: float,
+    iterations: int,
+    rng: np.random.Generator,
+    min_inliers: int,
+    gate_chi2: float,
+    model_std_m: float,
+) -> RansacResult | None:
+    """``T_c0_ck`` from static features known in camera0 and measured in camera k.
+
+    RANSAC over 3-point fits keeps features on parts that move (not yet split off the static body)
+    from dragging the estimate, as long as they are a minority. A feature is an inlier within
+    ``sqrt(gate_chi2)`` of its own noise (largest std, at most ``threshold``), so that a part
+    that has just begun to move leaves the consensus early. The fit is not weighted by noise: near
+    features (low depth noise) would outweigh the far background, and a near part that begins to
+    move would then carry the camera pose with it and push the background out instead.
+
+    Args:
+        points_c0: static features' coordinates (N, 3) in camera0.
+        points_ck: the same features measured (N, 3) in camera k.
+        covs_ck: their covariances (N, 3, 3) in camera k.
+        threshold: the largest inlier distance (m).
+        iterations: RANSAC samples.
+        rng: seeded generator.
+        min_inliers: fewer inliers and there is no estimate.
+        gate_chi2: squared Mahalanobis gate of the refinement.
+        model_std_m: model error added to every feature's covariance.
+
+    Returns:
+        The fit (``T`` is ``T_c0_ck``) or None when the static features do not determine it.
+    """
+    if len(points_c0) < max(3, min_inliers):
+        return None
+    S = covs_ck + np.eye(3) * model_std_m**2
+    std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
+    fit = ransac_rigid(
+        points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng, scale=np.minimum(std, threshold)
+    )
+    if fit.n_inliers < min_inliers:
+        return None
+    return fit
+
+
+def extrapolate_pose(
+    T_prev: np.ndarray, T_prev2: np.ndarray | None, dt_prev: float, dt: float
+) -> np.ndarray:
+    """Constant-velocity extrapolation of a pose sequence.
+
+    Args:
+        T_prev: the last pose (4, 4).
+        T_prev2: the pose before it, or None (then the pose is held).
+        dt_prev: time between the two (s).
+        dt: time from the last pose to the extrapolated one (s).
+
+    Returns:
+        The extrapolated pose (4, 4).
+    """
+    if T_prev2 is None or dt_prev <= 0:
+        return T_prev.copy()
+    xi = se3.log(se3.inverse(T_prev2) @ T_prev) / dt_prev
+    return T_prev @ se3.exp(xi * dt)

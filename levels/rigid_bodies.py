@@ -1,0 +1,586 @@
+"""Level 2: rigid bodies — static environment, an SE(3) EKF per moving body, RANSAC, birth.
+
+Every frame (``correct``):
+
+1. The camera pose ``T_c0_ck``: given (TF), the identity (static camera), or estimated by RANSAC
+   over the static body's features; the features are carried into camera0 with it.
+2. The static body (body 0, fixed in camera0) frees the features that left it: flagged
+   ``off_prediction`` by level 1, or outside its gate for a few frames.
+3. Every moving body predicts three motion hypotheses (constant velocity, sudden stop, the joint
+   level's kinematic prediction); the one with most features inside the Mahalanobis gate (then the
+   highest likelihood) is corrected by an iterated EKF. When the corrected error exceeds
+   ``ransac_error_m`` or too few inliers remain, RANSAC over 3-point fits re-estimates the pose and
+   the filter is reset with inflated covariance. The supporting set is re-derived; a body below
+   ``min_features`` for ``retire_after_frames`` frames is retired and its features freed.
+4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
+5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
+   segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
+   trajectory.
+
+``predict`` then gives level 1 the position of every assigned feature at the next frame, from the
+winning hypothesis of each body, in the camera frame predicted for that frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
+from omip_py.levels.rigid_bodies_birth import Birth, find_births
+from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.levels.segmentation.base import Segmenter
+from omip_py.models import body_ekf, se3
+from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+from omip_py.models.rigid_fit import ransac_rigid
+
+from omip_py.config import AvpedConfig, RigidBodiesConfig
+from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
+
+__all__ = ["RigidBodyLevel", "STATIC_BODY"]
+
+STATIC_BODY = 0
+_DEFAULT_DT = 1.0 / 30.0
+
+
+@dataclass
+class _Members:
+    """The features supporting one body: ids (K,), body-frame coordinates (K, 3), observation
+    counts (K,) and consecutive frames outside the gate (K,)."""
+
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    points_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    nobs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    misses: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def keep(self, mask: np.ndarray) -> np.ndarray:
+        """Keep the members where mask is True; returns the ids dropped."""
+        dropped = self.ids[~mask]
+        self.ids, self.points_b = self.ids[mask], self.points_b[mask]
+        self.nobs, self.misses = self.nobs[mask], self.misses[mask]
+        return dropped
+
+    def add(self, ids: np.ndarray, points_b: np.ndarray) -> None:
+        self.ids = np.concatenate([self.ids, np.asarray(ids, np.int64)])
+        self.points_b = np.concatenate([self.points_b, points_b])
+        self.nobs = np.concatenate([self.nobs, np.ones(len(ids), np.int64)])
+        self.misses = np.concatenate([self.misses, np.zeros(len(ids), np.int64)])
+
+    def observe(self, inliers: np.ndarray, points_b: np.ndarray, memory: int) -> None:
+        """Fold the inliers' new body-frame coordinates (K, 3) into the means of their first
+        ``memory`` observations. The mean then stays fixed: a mean that kept adapting would follow
+        a feature that slowly leaves its body, and the body (the camera pose, for the static one)
+        would be dragged along with it."""
+        w = np.where(inliers & (self.nobs < memory), 1.0 / (self.nobs + 1), 0.0)[:, None]
+        self.points_b = self.points_b + w * (points_b - self.points_b)
+        self.nobs = np.where(inliers, self.nobs + 1, self.nobs)
+        self.misses = np.where(inliers, 0, self.misses + 1)
+
+
+@dataclass
+class _Body:
+    id: int
+    first_frame: int
+    est: BodyEstimate
+    members: _Members
+    poses: dict[int, np.ndarray]
+    winner: str = "constant_velocity"
+    low_frames: int = 0
+    fallbacks: int = 0
+
+    def pose_at(self, frame: int) -> np.ndarray:
+        if frame < self.first_frame:
+            return np.eye(4)
+        return self.poses.get(frame, self.est.pose)
+
+
+class RigidBodyLevel:
+    """Level 2 of the estimator (see the module docstring).
+
+    Args:
+        config: the level's settings (defaults when None).
+        segmentation: settings of the AVPED segmenter that seeds new bodies.
+        static_camera: take the camera pose as the identity when no ``T_c0_ck`` is given.
+        segmenter: an online segmenter to use instead of AVPED (any ``Segmenter``).
+    """
+
+    def __init__(
+        self,
+        config: RigidBodiesConfig | None = None,
+        segmentation: AvpedConfig | None = None,
+        static_camera: bool = False,
+        *,
+        segmenter: Segmenter | None = None,
+    ) -> None:
+        self.config = config or RigidBodiesConfig()
+        self.static_camera = static_camera
+        if segmenter is None:
+            segmenter = _avped(segmentation or AvpedConfig())
+        self._segmenter = segmenter
+        c = self.config
+        self._noise = MotionNoise(
+            c.accel_noise_rot, c.accel_noise_lin, c.feature_model_std_m, c.max_independent_features
+        )
+        self._rng = np.random.default_rng(c.seed)
+        self._history = FeatureHistory(c.history_frames)
+        self._stamps: dict[int, float] = {}
+        self._static = _Members()
+        self._bodies: list[_Body] = []
+        self._next_id = 1
+        self._frame: int | None = None
+        self._stamp: float | None = None
+        self._cameras: list[tuple[float, np.ndarray]] = []
+        self._cam_known = False
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._freed_from: dict[int, tuple[int, int]] = {}
+        self._assign_gate = assign_gate(c.assign_window, c.assign_confidence)
+
+    # -----------------------------------------------------------------------------------------
+    # correct
+    # -----------------------------------------------------------------------------------------
+    def correct(
+        self,
+        features: FeatureSet,
+        prediction: BodyPrediction | None,
+        T_c0_ck: np.ndarray | None = None,
+    ) -> BodySet:
+        """Fold one frame of features into the bodies.
+
+        Args:
+            features: level 1's features in the current camera frame k.
+            prediction: level 3's kinematic prediction of the body poses at this frame, or None.
+            T_c0_ck: the camera pose (4, 4) in camera0 when known (TF), else None.
+
+        Returns:
+            The bodies in camera0 (static first), the camera pose and the feature-body map.
+        """
+        k, stamp = int(features.frame_index), float(features.stamp)
+        dt = stamp - self._stamp if self._stamp is not None else 0.0
+        if dt <= 0:
+            dt = _DEFAULT_DT
+        ids = np.asarray(features.ids, np.int64)
+        row = {int(i): r for r, i in enumerate(ids.tolist())}
+        self._drop_lost(ids)
+
+        T_cam = self._camera_pose(features, row, T_c0_ck, dt)
+        R_cam = T_cam[:3, :3]
+        z = se3.transform_points(T_cam, features.points)
+        C = np.einsum("ij,njk,lk->nil", R_cam, features.covariances, R_cam)
+        self._history.add(k, ids, z, C)
+        self._stamps[k] = stamp
+        for f in list(self._stamps):
+            if f not in self._history.frames:
+                del self._stamps[f]
+
+        if self._frame is None:
+            self._static.add(ids, z)
+        else:
+            self._correct_static(row, z, C, np.asarray(features.off_prediction, bool))
+            for body in self._bodies:
+                self._correct_body(body, k, row, z, C, prediction, dt)
+            self._retire()
+            self._assign_free(k, ids)
+            self._segment_and_birth(k, ids, z)
+
+        self._frame, self._stamp = k, stamp
+        self._cameras = (self._cameras + [(stamp, T_cam)])[-2:]
+        self._last = (ids, z, C)
+        return self._body_set(k, stamp, T_cam, row, z)
+
+    def _drop_lost(self, ids: np.ndarray) -> None:
+        self._static.keep(np.isin(self._static.ids, ids))
+        for body in self._bodies:
+            body.members.keep(np.isin(body.members.ids, ids))
+
+    def _camera_pose(
+        self, features: FeatureSet, row: dict[int, int], T_c0_ck: np.ndarray | None, dt: float
+    ) -> np.ndarray:
+        if T_c0_ck is not None:
+            self._cam_known = True
+            return np.asarray(T_c0_ck, dtype=float)
+        if self.static_camera or self._frame is None:
+            return np.eye(4)
+        prior = self._extrapolated_camera(dt)
+        rows = np.array([row[i] for i in self._static.ids.tolist()], dtype=np.int64)
+        c = self.config
+        fit = estimate_camera_pose(
+            self._static.points_b,
+            np.asarray(features.points, dtype=float)[rows],
+            np.asarray(features.covariances, dtype=float)[rows],
+            c.camera_threshold_m,
+            c.ransac_iterations,
+            self._rng,
+            c.camera_min_features,
+            c.gate_chi2,
+            c.feature_model_std_m,
+        )
+        return prior if fit is None else fit.T
+
+    def _extrapolated_camera(self, dt: float) -> np.ndarray:
+        if not self._cameras:
+            return np.eye(4)
+        if len(self._cameras) == 1:
+            return self._cameras[-1][1].copy()
+        (s0, T0), (s1, T1) = self._cameras
+        return extrapolate_pose(T1, T0, s1 - s0, dt)
+
+    def _correct_static(
+        self, row: dict[int, int], z: np.ndarray, C: np.ndarray, off: np.ndarray
+    ) -> None:
+        m = self._static
+        if len(m) == 0:
+            return
+        rows = np.array([row[i] for i in m.ids.tolist()])
+        r = z[rows] - m.points_b
+        S = C[rows] + np.eye(3) * self.config.feature_model_std_m**2
+        d2 = np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
+        inl = d2 < self.config.gate_chi2
+        m.observe(inl, z[rows], self.config.body_coordinate_memory)
+        # Level 1's flag confirms that an outlier left the static body; without it, an outlier is
+        # given a few frames (a bad depth reading, a camera pose slightly off).
+        left = off[rows] & ~inl
+        freed = m.keep(~left & (m.misses <= self.config.max_feature_misses))
+        self._note_freed(freed, STATIC_BODY)
+
+    def _correct_body(
+        self,
+        body: _Body,
+        k: int,
+        row: dict[int, int],
+        z: np.ndarray,
+        C: np.ndarray,
+        prediction: BodyPrediction | None,
+        dt: float,
+    ) -> None:
+        c, m = self.config, body.members
+        if len(m) == 0:
+            body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise)
+            body.poses[k] = body.est.pose
+            body.low_frames += 1
+            return
+        rows = np.array([row[i] for i in m.ids.tolist()])
+        zb, Cb = z[rows], C[rows]
+        name, pred, inl = self._select_hypothesis(body, m.points_b, zb, Cb, prediction, dt)
+        est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], self._noise)
+        r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, self._noise)
+        inl = d2 < c.gate_chi2
+        error = float(np.median(np.linalg.norm(r, axis=1)))
+        if (inl.sum() < c.min_features or error > c.ransac_error_m) and c.use_ransac_fallback:
+            fit = ransac_rigid(
+                m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, self._rng
+            )
+            if fit.n_inliers >= c.min_features:
+                est = BodyEstimate(fit.T, body.est.twist.copy(), self._reset_cov())
+                inl = fit.inliers
+                body.fallbacks += 1
+        body.est, body.winner = est, name
+        body.poses[k] = est.pose
+        for f in [f for f in body.poses if f < k - c.history_frames]:
+            del body.poses[f]
+        m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
+        self._note_freed(m.keep(m.misses <= c.max_feature_misses), body.id)
+        body.low_frames = 0 if len(m) >= c.min_features else body.low_frames + 1
+
+    def _select_hypothesis(
+        self,
+        body: _Body,
+        points_b: np.ndarray,
+        z: np.ndarray,
+        C: np.ndarray,
+        prediction: BodyPrediction | None,
+        dt: float,
+    ) -> tuple[str, BodyEstimate, np.ndarray]:
+        """The motion hypothesis the features support best: inlier count, then likelihood."""
+        c = self.config
+        hyps = {
+            "constant_velocity": body_ekf.predict_constant_velocity(body.est, dt, self._noise),
+            "stop": body_ekf.predict_stop(body.est, dt, self._noise),
+        }
+        if prediction is not None and body.id in prediction.poses:
+            hyps["kinematic"] = body_ekf.predict_to_pose(
+                body.est,
+                prediction.poses[body.id],
+                dt,
+                self._noise,
+                prediction.covariances.get(body.id),
+            )
+        scored = []
+        for name, h in hyps.items():
+            _, d2, S = body_ekf.innovations(h, points_b, z, C, self._noise)
+            inl = d2 < c.gate_chi2
+            loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + np.linalg.slogdet(S)[1].sum())
+            scored.append((int(inl.sum()), loglik, name, h, inl))
+        best_count = max(s[0] for s in scored)
+        tie = c.hypothesis_tie_fraction * len(points_b)
+        close = [s for s in scored if s[0] >= best_count - tie]
+        _, _, name, h, inl = max(close, key=lambda s: s[1])
+        return name, h, inl
+
+    def _reset_cov(self) -> np.ndarray:
+        c = self.config
+        rot = np.radians(c.reset_pose_std_deg)
+        std = [rot] * 3 + [c.reset_pose_std_m] * 3
+        std += [c.reset_twist_std_rot] * 3 + [c.reset_twist_std_lin] * 3
+        return np.diag(np.square(std))
+
+    def _note_freed(self, ids: np.ndarray, body_id: int) -> None:
+        frame = -1 if self._frame is None else self._frame + 1
+        for i in ids.tolist():
+            self._freed_from[int(i)] = (body_id, frame)
+
+    def _retire(self) -> None:
+        keep = []
+        for body in self._bodies:
+            if body.low_frames >= self.config.retire_after_frames:
+                self._note_freed(body.members.ids, body.id)
+            else:
+                keep.append(body)
+        self._bodies = keep
+
+    # -----------------------------------------------------------------------------------------
+    # assignment and birth
+    # -----------------------------------------------------------------------------------------
+    def _assigned_ids(self) -> np.ndarray:
+        parts = [self._static.ids] + [b.members.ids for b in self._bodies]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+    def _assign_free(self, k: int, ids: np.ndarray) -> None:
+        free = ids[~np.isin(ids, self._assigned_ids())]
+        if len(free) == 0:
+            return
+        window = self.config.assign_window
+        frames = self._history.frames[-window:]
+        if len(frames) < window:
+            return
+        _, pts, covs = self._history.tracks(free, frames)
+        full = ~np.isnan(pts[..., 0]).any(axis=0)
+        free, pts, covs = free[full], pts[:, full], covs[:, full]
+        if len(free) == 0:
+            return
+        _, owner = self._explaining_body(free, frames, pts, covs, bodies=None)
+        for body_id in sorted({int(o) for o in owner if o >= 0}):
+            sel = owner == body_id
+            self._join(body_id, free[sel], frames, pts[:, sel])
+
+    def _explaining_body(
+        self,
+        ids: np.ndarray,
+        frames: list[int],
+        pts: np.ndarray,
+        covs: np.ndarray,
+        bodies: list[_Body] | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per feature the smallest track chi-square over the bodies and that body's id (-1: none
+        within the gate). ``bodies`` None means the static body and every moving body."""
+        candidates: list[tuple[int, np.ndarray]] = []
+        if bodies is None:
+            candidates.append((STATIC_BODY, np.tile(np.eye(4), (len(frames), 1, 1))))
+            bodies = self._bodies
+        for b in bodies:
+            candidates.append((b.id, np.stack([b.pose_at(f) for f in frames])))
+        chis = np.full((len(candidates), len(ids)), np.inf)
+        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
+        for row, (body_id, poses) in enumerate(candidates):
+            chi = track_chi2(poses, pts, covs, self.config.feature_model_std_m)
+            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[0])
+            chis[row] = np.where(barred, np.inf, chi)
+        order = np.argsort(chis, axis=0)
+        cols = np.arange(len(ids))
+        best = chis[order[0], cols]
+        second = chis[order[1], cols] if len(candidates) > 1 else np.full(len(ids), np.inf)
+        # A track that two bodies explain about equally well (both still, or moving alike over the
+        # window) stays free until their motions tell them apart.
+        ok = (best < self._assign_gate) & (second > self.config.assign_margin * best)
+        ids_of = np.array([body_id for body_id, _ in candidates])
+        owner = np.where(ok, ids_of[order[0]], -1)
+        return best, owner
+
+    def _join(self, body_id: int, ids: np.ndarray, frames: list[int], pts: np.ndarray) -> None:
+        if body_id == STATIC_BODY:
+            self._static.add(ids, pts.mean(axis=0))
+            return
+        body = next(b for b in self._bodies if b.id == body_id)
+        poses = np.stack([body.pose_at(f) for f in frames])
+        q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
+        body.members.add(ids, q.mean(axis=0))
+
+    def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray) -> None:
+        if self._segmenter is None:
+            return
+        moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
+        cand = ~np.isin(ids, moving)
+        self._segmenter.update(ids[cand], z[cand])
+        if k % self.config.segment_every != 0:
+            return
+        segmentation = self._segmenter.segment()
+        births = find_births(
+            segmentation, ids[cand], self._history, self._stamps, self.config, self._rng
+        )
+        for birth in births:
+            self._birth(birth, k)
+
+    def _birth(self, birth: Birth, k: int) -> None:
+        """Found a body, unless an existing moving body already explains most of its features."""
+        c = self.config
+        taken = np.isin(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
+        ids, points_b = birth.ids[~taken], birth.points_b[~taken]
+        if len(ids) < c.min_features:
+            return
+        if any(self._same_motion(birth, b) for b in self._bodies):
+            return
+        self._static.keep(~np.isin(self._static.ids, ids))
+        pose = birth.poses[-1]
+        body = _Body(
+            id=self._next_id,
+            first_frame=birth.first_frame,
+            est=BodyEstimate(pose, birth.twist, self._reset_cov()),
+            members=_Members(),
+            poses={f: T for f, T in zip(birth.frames, birth.poses, strict=True)},
+        )
+        body.members.add(ids, points_b)
+        self._next_id += 1
+        self._bodies.append(body)
+
+    def _same_motion(self, birth: Birth, body: _Body) -> bool:
+        """True when an existing body moved like the newborn over its window (at its centroid)."""
+        c = self.config
+        centre = birth.points_b.mean(axis=0)
+        T0 = body.pose_at(birth.first_frame)
+        for f, T_birth in zip(birth.frames, birth.poses, strict=True):
+            D_body = body.pose_at(f) @ se3.inverse(T0)
+            a = se3.transform_points(D_body, centre[None])
+            shift = np.linalg.norm(a - se3.transform_points(T_birth, centre[None]))
+            angle = np.degrees(se3.rotation_angle(se3.inverse(D_body) @ T_birth))
+            if shift >= c.birth_min_translation_m or angle >= c.birth_min_rotation_deg:
+                return False
+        return True
+
+    # -----------------------------------------------------------------------------------------
+    # output and predict
+    # -----------------------------------------------------------------------------------------
+    def _pose_cov_floor(self) -> np.ndarray:
+        c = self.config
+        rot = np.radians(c.pose_cov_floor_deg) ** 2
+        return np.diag([rot] * 3 + [c.pose_cov_floor_m**2] * 3)
+
+    def _body_set(
+        self, k: int, stamp: float, T_cam: np.ndarray, row: dict[int, int], z: np.ndarray
+    ) -> BodySet:
+        floor = self._pose_cov_floor()
+
+        def centroid(member_ids: np.ndarray) -> np.ndarray:
+            if len(member_ids) == 0:
+                return np.zeros(3)
+            return z[[row[i] for i in member_ids.tolist()]].mean(axis=0)
+
+        bodies = [
+            BodyState(
+                id=STATIC_BODY,
+                pose=np.eye(4),
+                twist=np.zeros(6),
+                pose_cov=floor.copy(),
+                twist_cov=np.zeros((6, 6)),
+                feature_ids=self._static.ids.copy(),
+                centroid=centroid(self._static.ids),
+                first_frame=0,
+                static=True,
+            )
+        ]
+        feature_body = {int(i): STATIC_BODY for i in self._static.ids.tolist()}
+        for b in self._bodies:
+            if len(b.members) < self.config.min_features:
+                continue
+            bodies.append(
+                BodyState(
+                    id=b.id,
+                    pose=b.est.pose.copy(),
+                    twist=b.est.twist.copy(),
+                    pose_cov=b.est.cov[:6, :6] + floor,
+                    twist_cov=b.est.cov[6:, 6:].copy(),
+                    feature_ids=b.members.ids.copy(),
+                    centroid=centroid(b.members.ids),
+                    first_frame=b.first_frame,
+                )
+            )
+            feature_body.update({int(i): b.id for i in b.members.ids.tolist()})
+        return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body)
+
+    def predict(self, stamp: float, prediction: BodyPrediction | None = None) -> FeaturePrediction:
+        """Predicted 3D position and covariance of every assigned feature at ``stamp``.
+
+        Args:
+            stamp: time (s) of the next frame.
+            prediction: level 3's kinematic prediction of the body poses at ``stamp``; used for
+                the bodies whose winning hypothesis was the kinematic one.
+
+        Returns:
+            Positions (N, 3) and covariances (N, 3, 3) in the camera frame predicted for
+            ``stamp`` (constant camera velocity, or the identity for a static camera).
+        """
+        if self._last is None or self._stamp is None:
+            return FeaturePrediction.empty()
+        dt = stamp - self._stamp
+        if dt <= 0:
+            dt = _DEFAULT_DT
+        T_ck_c0 = np.eye(4) if self.static_camera and not self._cam_known else se3.inverse(
+            self._extrapolated_camera(dt)
+        )
+        last_ids, _, last_C = self._last
+        order = np.argsort(last_ids)
+        out_ids, out_pts, out_cov = [], [], []
+        model = np.eye(3) * self.config.feature_model_std_m**2
+        groups = [(np.eye(4), np.zeros((6, 6)), self._static)]
+        for b in self._bodies:
+            groups.append((*self._predicted_pose(b, dt, prediction), b.members))
+        for T_c0_b, pose_cov, members in groups:
+            if len(members) == 0:
+                continue
+            j = order[np.searchsorted(last_ids, members.ids, sorter=order)]
+            H = body_ekf.feature_jacobians(members.points_b)
+            R = T_c0_b[:3, :3]
+            S_b = np.einsum("nij,jk,nlk->nil", H, pose_cov, H)
+            S_c0 = np.einsum("ij,njk,lk->nil", R, S_b, R) + last_C[j] + model
+            T = T_ck_c0 @ T_c0_b
+            Rk = T_ck_c0[:3, :3]
+            out_ids.append(members.ids)
+            out_pts.append(se3.transform_points(T, members.points_b))
+            out_cov.append(np.einsum("ij,njk,lk->nil", Rk, S_c0, Rk))
+        if not out_ids:
+            return FeaturePrediction.empty()
+        return FeaturePrediction(
+            np.concatenate(out_ids), np.concatenate(out_pts), np.concatenate(out_cov)
+        )
+
+    def _predicted_pose(
+        self, body: _Body, dt: float, prediction: BodyPrediction | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if body.winner == "kinematic" and prediction is not None and body.id in prediction.poses:
+            est = body_ekf.predict_to_pose(body.est, prediction.poses[body.id], dt, self._noise)
+        elif body.winner == "stop":
+            est = body_ekf.predict_stop(body.est, dt, self._noise)
+        else:
+            est = body_ekf.predict_constant_velocity(body.est, dt, self._noise)
+        return est.pose, est.cov[:6, :6]
+
+    # -----------------------------------------------------------------------------------------
+    # introspection (benchmarks, tests)
+    # -----------------------------------------------------------------------------------------
+    def fallback_counts(self) -> dict[int, int]:
+        """Body id -> number of RANSAC resets so far, for the bodies alive."""
+        return {b.id: b.fallbacks for b in self._bodies}
+
+    def winners(self) -> dict[int, str]:
+        """Body id -> the motion hypothesis that won at the last frame."""
+        return {b.id: b.winner for b in self._bodies}
+
+
+def _avped(config: AvpedConfig) -> Segmenter | None:
+    """The AVPED segmenter, or None (no body birth) where the module is not installed."""
+    try:
+        from omip_py.levels.segmentation.avped import AvpedSegmenter
+    except ImportError:
+        return None
+    return AvpedSegmenter(config)

@@ -1,0 +1,243 @@
+"""EKF of one rigid body over SE(3): pose and twist, with the error state in the tangent space.
+
+State (12-D, seed 003): a nominal pose ``T = T_c0_b`` (4, 4) and twist ``xi = [omega; v]`` (6,) in
+the body frame, with a 12-D error state ``[delta_pose; delta_twist]`` whose covariance ``cov``
+(12, 12) is kept in the body frame (right perturbations, ``omip_py.models.se3``):
+``T_true = T @ Exp(delta_pose)``, ``xi_true = xi + delta_twist``.
+
+Motion hypotheses (each returns a predicted ``BodyEstimate``):
+
+- constant velocity: ``T' = T Exp(xi dt)``, ``xi' = xi``; the error propagates with
+  ``F = [[Ad(Exp(-xi dt)), Jr(xi dt) dt], [0, I]]`` plus white-acceleration process noise;
+- sudden stop: ``T' = T``, ``xi' = 0``;
+- kinematic: ``T'`` handed down by the joint level, ``xi' = Log(T^-1 T') / dt`` (then propagated
+  like constant velocity).
+
+Measurement of a feature i with body-frame coordinates ``p_i``: ``z_i = T p_i + v_i`` (camera0),
+so with ``T Exp(d) p ~= T p + R (-[p]x d_omega + d_v)`` the Jacobian with respect to the pose error,
+expressed in the body frame, is ``H_i = [-[p_i]x, I]`` for the body-frame residual
+``R^T (z_i - T p_i)``.
+The update is an iterated EKF in information form (the state is 12-D, the measurement 3N-D), and
+the correction is folded into the nominal state after each update.
+
+Features are not independent exact measurements of the pose (their tracking errors correlate,
+their body coordinates are themselves estimates), so each feature's noise gets a model term and the
+total information is capped at that of ``max_independent`` features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from omip_py.models import se3
+
+__all__ = [
+    "HYPOTHESES",
+    "MotionNoise",
+    "BodyEstimate",
+    "predict_constant_velocity",
+    "predict_stop",
+    "predict_to_pose",
+    "feature_jacobians",
+    "innovations",
+    "update",
+]
+
+HYPOTHESES = ("constant_velocity", "stop", "kinematic")
+
+
+@dataclass(frozen=True)
+class MotionNoise:
+    """Process and measurement noise of the body filter.
+
+    Attributes:
+        accel_rot: white angular-acceleration density (rad/s^2 per sqrt(Hz)).
+        accel_lin: white linear-acceleration density (m/s^2 per sqrt(Hz)).
+        model_std_m: per-feature model error (m) added to every feature's covariance.
+        max_independent: the information of the features is capped at that of this many.
+    """
+
+    accel_rot: float = 3.0
+    accel_lin: float = 1.0
+    model_std_m: float = 0.003
+    max_independent: int = 30
+
+
+@dataclass(frozen=True)
+class BodyEstimate:
+    """A body's filter state.
+
+    Attributes:
+        pose: nominal T_c0_b (4, 4).
+        twist: body-frame twist [omega; v] (6,).
+        cov: error-state covariance (12, 12), pose block first (body frame).
+    """
+
+    pose: np.ndarray
+    twist: np.ndarray
+    cov: np.ndarray
+
+
+def _process_noise(dt: float, noise: MotionNoise) -> np.ndarray:
+    q = np.array([noise.accel_rot] * 3 + [noise.accel_lin] * 3) ** 2
+    Q = np.zeros((12, 12))
+    Q[:6, :6] = np.diag(q * dt**3 / 3.0)
+    Q[:6, 6:] = Q[6:, :6] = np.diag(q * dt**2 / 2.0)
+    Q[6:, 6:] = np.diag(q * dt)
+    return Q
+
+
+def _propagate(est: BodyEstimate, twist: np.ndarray, dt: float, noise: MotionNoise) -> np.ndarray:
+    step = twist * dt
+    F = np.eye(12)
+    F[:6, :6] = se3.adjoint(se3.exp(-step))
+    F[:6, 6:] = se3.right_jacobian(step) * dt
+    return F @ est.cov @ F.T + _process_noise(dt, noise)
+
+
+def predict_constant_velocity(est: BodyEstimate, dt: float, noise: MotionNoise) -> BodyEstimate:
+    """Constant-velocity prediction ``dt`` seconds ahead."""
+    pose = est.pose @ se3.exp(est.twist * dt)
+    return BodyEstimate(pose, est.twist.copy(), _propagate(est, est.twist, dt, noise))
+
+
+def predict_stop(est: BodyEstimate, dt: float, noise: MotionNoise) -> BodyEstimate:
+    """Sudden-stop prediction: the body stays where it is and its twist drops to zero.
+
+    The twist keeps its uncertainty, widened by the velocity given up, and is propagated like a
+    constant velocity of zero, so that a body that did not stop can regain its twist from the
+    features (a stop with a certain zero twist would never move again).
+    """
+    stopped = est.cov.copy()
+    stopped[6:, 6:] += np.diag(est.twist**2)
+    zero = np.zeros(6)
+    cov = _propagate(BodyEstimate(est.pose, zero, stopped), zero, dt, noise)
+    return BodyEstimate(est.pose.copy(), zero, cov)
+
+
+def predict_to_pose(
+    est: BodyEstimate,
+    pose: np.ndarray,
+    dt: float,
+    noise: MotionNoise,
+    pose_cov: np.ndarray | None = None,
+) -> BodyEstimate:
+    """Prediction to a pose given from outside (the joint level's kinematic prediction).
+
+    Args:
+        est: the current state.
+        pose: predicted T_c0_b (4, 4) at the next frame.
+        dt: time step (s), > 0.
+        noise: process noise.
+        pose_cov: optional (6, 6) covariance of ``pose`` (body frame), added to the propagated one.
+
+    Returns:
+        The predicted state, its twist the one that carries ``est.pose`` to ``pose`` in ``dt``.
+    """
+    twist = se3.log(se3.inverse(est.pose) @ pose) / dt
+    cov = _propagate(est, twist, dt, noise)
+    if pose_cov is not None:
+        cov[:6, :6] += pose_cov
+    return BodyEstimate(np.array(pose, dtype=float), twist, cov)
+
+
+def feature_jacobians(points_b: np.ndarray) -> np.ndarray:
+    """Jacobians (N, 3, 6) of body-frame residuals w.r.t. the pose error: ``[-[p]x, I]``.
+
+    Args:
+        points_b: body-frame feature coordinates (N, 3).
+    """
+    p = np.asarray(points_b, dtype=float)
+    n = len(p)
+    H = np.zeros((n, 3, 6))
+    H[:, 0, 1], H[:, 0, 2] = p[:, 2], -p[:, 1]
+    H[:, 1, 0], H[:, 1, 2] = -p[:, 2], p[:, 0]
+    H[:, 2, 0], H[:, 2, 1] = p[:, 1], -p[:, 0]
+    H[:, 0, 3] = H[:, 1, 4] = H[:, 2, 5] = 1.0
+    return H
+
+
+def _body_frame_noise(pose: np.ndarray, cov_c0: np.ndarray, noise: MotionNoise) -> np.ndarray:
+    R = pose[:3, :3]
+    Rb = np.einsum("ji,njk,kl->nil", R, cov_c0, R)
+    return Rb + np.eye(3) * noise.model_std_m**2
+
+
+def innovations(
+    est: BodyEstimate,
+    points_b: np.ndarray,
+    z_c0: np.ndarray,
+    cov_c0: np.ndarray,
+    noise: MotionNoise,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residuals of measured features against a (predicted) state.
+
+    Args:
+        est: the state that predicts the features.
+        points_b: body-frame coordinates (N, 3).
+        z_c0: measured positions (N, 3) in camera0.
+        cov_c0: their covariances (N, 3, 3) in camera0.
+        noise: the filter noise (model term).
+
+    Returns:
+        residuals (N, 3) in camera0, squared Mahalanobis distances (N,), and the innovation
+        covariances (N, 3, 3) in camera0.
+    """
+    R = est.pose[:3, :3]
+    pred = se3.transform_points(est.pose, points_b)
+    r = z_c0 - pred
+    H = feature_jacobians(points_b)
+    S_b = np.einsum("nij,jk,nlk->nil", H, est.cov[:6, :6], H) + _body_frame_noise(
+        est.pose, cov_c0, noise
+    )
+    r_b = r @ R
+    d2 = np.einsum("ni,ni->n", r_b, np.linalg.solve(S_b, r_b[..., None])[..., 0])
+    S = np.einsum("ij,njk,lk->nil", R, S_b, R)
+    return r, d2, S
+
+
+def update(
+    est: BodyEstimate,
+    points_b: np.ndarray,
+    z_c0: np.ndarray,
+    cov_c0: np.ndarray,
+    noise: MotionNoise,
+    iterations: int = 2,
+) -> BodyEstimate:
+    """Iterated EKF update with the features' measured positions.
+
+    Args:
+        est: the predicted state.
+        points_b: body-frame coordinates (N, 3) of the features used (inliers).
+        z_c0: their measured positions (N, 3) in camera0.
+        cov_c0: their covariances (N, 3, 3) in camera0.
+        noise: measurement model term and information cap.
+        iterations: Gauss-Newton iterations of the iterated EKF.
+
+    Returns:
+        The corrected state, the correction folded into the nominal pose.
+    """
+    n = len(points_b)
+    if n == 0:
+        return est
+    H = feature_jacobians(points_b)
+    scale = min(1.0, noise.max_independent / n)
+    info_prior = np.linalg.inv(est.cov)
+    delta = np.zeros(12)
+    for _ in range(iterations):
+        pose = est.pose @ se3.exp(delta[:6])
+        W = np.linalg.inv(_body_frame_noise(pose, cov_c0, noise)) * scale
+        r_b = (z_c0 - se3.transform_points(pose, points_b)) @ pose[:3, :3]
+        HtW = np.einsum("nji,njk->nik", H, W)
+        J = np.einsum("nij,njk->ik", HtW, H)
+        g = np.einsum("nij,nj->i", HtW, r_b)
+        info = info_prior.copy()
+        info[:6, :6] += J
+        rhs = np.zeros(12)
+        rhs[:6] = g + J @ delta[:6]
+        delta = np.linalg.solve(info, rhs)
+    cov = np.linalg.inv(info)
+    cov = 0.5 * (cov + cov.T)
+    pose = est.pose @ se3.exp(delta[:6])
+    return BodyEstimate(pose, est.twist + delta[6:], cov)

@@ -1,0 +1,149 @@
+"""Rigid fits of corresponding 3D point sets: Kabsch/Umeyama and seeded RANSAC over 3-point fits.
+
+Every fit returns ``T_a_b`` (4, 4) such that ``Q ~= T_a_b @ P`` for points ``P`` (N, 3) given in
+frame b and ``Q`` (N, 3) in frame a (``omip_py.models.se3`` convention).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["kabsch", "kabsch_batch", "RansacResult", "ransac_rigid"]
+
+
+def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares rigid transform mapping P onto Q (Kabsch/Umeyama without scale).
+
+    Args:
+        P: points (N, 3) in frame b, N >= 3 and not collinear.
+        Q: the same points (N, 3) in frame a.
+        weights: optional non-negative weights (N,).
+
+    Returns:
+        T_a_b (4, 4) minimising sum w_i |Q_i - T P_i|^2.
+    """
+    P = np.asarray(P, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    mp = w @ P
+    mq = w @ Q
+    H = (P - mp).T @ ((Q - mq) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = mq - R @ mp
+    return T
+
+
+def kabsch_batch(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kabsch fits of many small correspondence sets at once.
+
+    Args:
+        P: points (M, K, 3) in frame b, one set of K >= 3 points per row.
+        Q: the same points (M, K, 3) in frame a.
+
+    Returns:
+        R (M, 3, 3) and t (M, 3) with Q[m] ~= P[m] @ R[m].T + t[m].
+    """
+    mp = P.mean(axis=1, keepdims=True)
+    mq = Q.mean(axis=1, keepdims=True)
+    H = np.einsum("mki,mkj->mij", P - mp, Q - mq)
+    U, _, Vt = np.linalg.svd(H)
+    V = np.transpose(Vt, (0, 2, 1))
+    d = np.sign(np.linalg.det(V @ np.transpose(U, (0, 2, 1))))
+    d[d == 0] = 1.0
+    V[:, :, 2] *= d[:, None]
+    R = V @ np.transpose(U, (0, 2, 1))
+    t = mq[:, 0] - np.einsum("mij,mj->mi", R, mp[:, 0])
+    return R, t
+
+
+@dataclass(frozen=True)
+class RansacResult:
+    """Outcome of a RANSAC rigid fit.
+
+    Attributes:
+        T: the refined transform T_a_b (4, 4) (identity when no fit was possible).
+        inliers: (N,) bool, the correspondences within the threshold of T.
+        rms: root-mean-square residual (m) of the inliers (inf when there are none).
+    """
+
+    T: np.ndarray
+    inliers: np.ndarray
+    rms: float
+
+    @property
+    def n_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+
+def ransac_rigid(
+    P: np.ndarray,
+    Q: np.ndarray,
+    threshold: float,
+    iterations: int,
+    rng: np.random.Generator,
+    min_spread: float = 0.01,
+    scale: np.ndarray | None = None,
+) -> RansacResult:
+    """RANSAC over 3-point Kabsch fits, then least-squares refinement on the consensus set.
+
+    Args:
+        P: points (N, 3) in frame b.
+        Q: the same points (N, 3) in frame a.
+        threshold: inlier distance (m) between Q_i and T P_i.
+        iterations: number of 3-point samples.
+        rng: the random generator (seeded by the caller, so runs are reproducible).
+        min_spread: samples whose points span less than this (m, smallest singular value of the
+            centred triangle) are degenerate and skipped.
+        scale: optional per-correspondence factor (N,) of the threshold (e.g. each point's noise
+            std, with ``threshold`` then in standard deviations).
+
+    Returns:
+        The best transform, its inliers and their rms residual.
+    """
+    P = np.asarray(P, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    n = len(P)
+    if n < 3:
+        return RansacResult(np.eye(4), np.zeros(n, bool), float("inf"))
+    if n <= 64:
+        idx = np.argsort(rng.random((iterations, n)), axis=1)[:, :3]
+    else:
+        idx = rng.integers(0, n, size=(iterations, 3))
+    sp = P[idx]
+    centred = sp - sp.mean(axis=1, keepdims=True)
+    spread = np.linalg.svd(centred, compute_uv=False)[:, 1]
+    distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])
+    ok = (spread > min_spread) & distinct
+    if not ok.any():
+        return RansacResult(np.eye(4), np.zeros(n, bool), float("inf"))
+    R, t = kabsch_batch(sp[ok], Q[idx[ok]])
+    pred = np.einsum("mij,nj->mni", R, P) + t[:, None, :]
+    err2 = ((pred - Q[None]) ** 2).sum(axis=2)
+    thr2 = threshold**2 * (np.ones(n) if scale is None else np.asarray(scale, float) ** 2)
+    inl = err2 < thr2
+    counts = inl.sum(axis=1)
+    # Among samples of equal support, the one with the smallest truncated residual wins.
+    cost = np.minimum(err2 / thr2, 1.0).sum(axis=1)
+    best = int(np.lexsort((cost, -counts))[0])
+    inliers = inl[best]
+    T = np.eye(4)
+    T[:3, :3] = R[best]
+    T[:3, 3] = t[best]
+    for _ in range(2):
+        if inliers.sum() < 3:
+            break
+        T = kabsch(P[inliers], Q[inliers])
+        e2 = ((P @ T[:3, :3].T + T[:3, 3] - Q) ** 2).sum(axis=1)
+        inliers = e2 < thr2
+    if inliers.sum() == 0:
+        return RansacResult(T, inliers, float("inf"))
+    e2 = ((P[inliers] @ T[:3, :3].T + T[:3, 3] - Q[inliers]) ** 2).sum(axis=1)
+    return RansacResult(T, inliers, float(np.sqrt(e2.mean())))

@@ -1,0 +1,62 @@
+"""Kabsch/Umeyama fits and seeded RANSAC over 3-point fits (models/rigid_fit.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from omip_py.models import se3
+from omip_py.models.rigid_fit import kabsch, ransac_rigid
+
+twists = arrays(np.float64, 6, elements=st.floats(-1.5, 1.5, allow_nan=False))
+
+
+@settings(max_examples=40, deadline=None)
+@given(twists, st.integers(0, 2**31))
+def test_kabsch_recovers_an_exact_transform(xi, seed):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-0.5, 0.5, size=(20, 3))
+    T = se3.exp(xi)
+    T_fit = kabsch(P, se3.transform_points(T, P))
+    dt, dr = se3.pose_error(T_fit, T)
+    assert dt < 1e-9 and dr < 1e-7
+
+
+def _corrupted(seed: int, outlier_fraction: float):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-0.3, 0.3, size=(200, 3)) + [0, 0, 1.5]
+    T = se3.exp(np.array([0.1, -0.2, 0.05, 0.03, 0.1, -0.05]))
+    Q = se3.transform_points(T, P) + rng.normal(0, 0.002, size=P.shape)
+    bad = rng.random(len(P)) < outlier_fraction
+    Q[bad] += rng.uniform(-0.2, 0.2, size=(bad.sum(), 3))
+    return P, Q, T, bad
+
+
+def test_ransac_ignores_forty_percent_outliers():
+    P, Q, T, bad = _corrupted(1, 0.4)
+    fit = ransac_rigid(P, Q, 0.01, 100, np.random.default_rng(0))
+    dt, dr = se3.pose_error(fit.T, T)
+    assert dt < 0.002 and np.degrees(dr) < 0.3
+    # nearly every true inlier kept, nearly every outlier rejected
+    assert fit.inliers[~bad].mean() > 0.97
+    assert fit.inliers[bad].mean() < 0.05
+    assert fit.rms < 0.006
+
+
+def test_ransac_is_reproducible_with_a_seed():
+    P, Q, _, _ = _corrupted(2, 0.3)
+    a = ransac_rigid(P, Q, 0.01, 50, np.random.default_rng(7))
+    b = ransac_rigid(P, Q, 0.01, 50, np.random.default_rng(7))
+    np.testing.assert_array_equal(a.T, b.T)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
+
+
+def test_ransac_per_point_scale_tightens_the_gate_for_precise_points():
+    P, Q, T, _ = _corrupted(3, 0.0)
+    Q = se3.transform_points(T, P)
+    Q[:20] += [0.0, 0.0, 0.008]  # 8 mm off: inside 1 cm, outside 3 x 1 mm
+    loose = ransac_rigid(P, Q, 0.01, 50, np.random.default_rng(0))
+    tight = ransac_rigid(P, Q, 3.0, 50, np.random.default_rng(0), scale=np.full(len(P), 0.001))
+    assert loose.inliers[:20].all()
+    assert not tight.inliers[:20].any() and tight.inliers[20:].all()
