@@ -165,6 +165,7 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
         spurious=spurious,
         f_measure=_f_measure(last.bodies.feature_body, feature_label, segmentation_scores),
         fps=fps, per_level_ms=dict(result.timing.get("per_level_ms", {})),
+        lost_tracks=int(sum(len(e.features.lost_ids) for e in estimates)),
         warnings=list(result.warnings),
     )
 
@@ -175,7 +176,7 @@ def _f_measure(feature_body, feature_label, scores) -> float | None:
         return None
     true = np.array([feature_label[f] for f in ids])
     pred = np.array([feature_body[f] for f in ids])
-    return float(scores(true, pred)["f_measure"])
+    return float(scores(true, pred)["mean_f_measure"])
 
 
 def _latency(estimates, pb, cb, jt, truth) -> int | None:
