@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from omip_py.models import se3
 from omip_py.models.rigid_fit import RansacResult, ransac_rigid
 

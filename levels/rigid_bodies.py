@@ -26,6 +26,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from omip_py.config import AvpedConfig, RigidBodiesConfig
+from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
 from omip_py.levels.rigid_bodies_birth import Birth, find_births
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
@@ -33,9 +36,6 @@ from omip_py.levels.segmentation.base import Segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
 from omip_py.models.rigid_fit import ransac_rigid
-
-from omip_py.config import AvpedConfig, RigidBodiesConfig
-from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
@@ -257,7 +257,7 @@ class RigidBodyLevel:
     ) -> None:
         c, m = self.config, body.members
         if len(m) == 0:
-            body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise)
+            body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, None)
             body.poses[k] = body.est.pose
             body.low_frames += 1
             return
@@ -273,7 +273,8 @@ class RigidBodyLevel:
                 m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, self._rng
             )
             if fit.n_inliers >= c.min_features:
-                est = BodyEstimate(fit.T, body.est.twist.copy(), self._reset_cov())
+                centre = m.points_b.mean(axis=0)
+                est = BodyEstimate(fit.T, body.est.twist.copy(), self._reset_cov(centre))
                 inl = fit.inliers
                 body.fallbacks += 1
         body.est, body.winner = est, name
@@ -295,9 +296,12 @@ class RigidBodyLevel:
     ) -> tuple[str, BodyEstimate, np.ndarray]:
         """The motion hypothesis the features support best: inlier count, then likelihood."""
         c = self.config
+        centre = points_b.mean(axis=0)
         hyps = {
-            "constant_velocity": body_ekf.predict_constant_velocity(body.est, dt, self._noise),
-            "stop": body_ekf.predict_stop(body.est, dt, self._noise),
+            "constant_velocity": body_ekf.predict_constant_velocity(
+                body.est, dt, self._noise, centre
+            ),
+            "stop": body_ekf.predict_stop(body.est, dt, self._noise, centre),
         }
         if prediction is not None and body.id in prediction.poses:
             hyps["kinematic"] = body_ekf.predict_to_pose(
@@ -306,6 +310,7 @@ class RigidBodyLevel:
                 dt,
                 self._noise,
                 prediction.covariances.get(body.id),
+                centre,
             )
         scored = []
         for name, h in hyps.items():
@@ -319,12 +324,16 @@ class RigidBodyLevel:
         _, _, name, h, inl = max(close, key=lambda s: s[1])
         return name, h, inl
 
-    def _reset_cov(self) -> np.ndarray:
+    def _reset_cov(self, centre_b: np.ndarray) -> np.ndarray:
+        """Inflated covariance after birth or a RANSAC reset, the rotation about the body centre."""
         c = self.config
         rot = np.radians(c.reset_pose_std_deg)
-        std = [rot] * 3 + [c.reset_pose_std_m] * 3
-        std += [c.reset_twist_std_rot] * 3 + [c.reset_twist_std_lin] * 3
-        return np.diag(np.square(std))
+        pose = np.diag(np.square([rot] * 3 + [c.reset_pose_std_m] * 3))
+        twist = np.diag(np.square([c.reset_twist_std_rot] * 3 + [c.reset_twist_std_lin] * 3))
+        cov = np.zeros((12, 12))
+        cov[:6, :6] = body_ekf.centred_covariance(pose, centre_b)
+        cov[6:, 6:] = body_ekf.centred_covariance(twist, centre_b)
+        return cov
 
     def _note_freed(self, ids: np.ndarray, body_id: int) -> None:
         frame = -1 if self._frame is None else self._frame + 1
@@ -436,7 +445,7 @@ class RigidBodyLevel:
         body = _Body(
             id=self._next_id,
             first_frame=birth.first_frame,
-            est=BodyEstimate(pose, birth.twist, self._reset_cov()),
+            est=BodyEstimate(pose, birth.twist, self._reset_cov(points_b.mean(axis=0))),
             members=_Members(),
             poses={f: T for f, T in zip(birth.frames, birth.poses, strict=True)},
         )
@@ -557,12 +566,16 @@ class RigidBodyLevel:
     def _predicted_pose(
         self, body: _Body, dt: float, prediction: BodyPrediction | None
     ) -> tuple[np.ndarray, np.ndarray]:
+        m = body.members
+        centre = m.points_b.mean(axis=0) if len(m) else None
         if body.winner == "kinematic" and prediction is not None and body.id in prediction.poses:
-            est = body_ekf.predict_to_pose(body.est, prediction.poses[body.id], dt, self._noise)
+            est = body_ekf.predict_to_pose(
+                body.est, prediction.poses[body.id], dt, self._noise, centre_b=centre
+            )
         elif body.winner == "stop":
-            est = body_ekf.predict_stop(body.est, dt, self._noise)
+            est = body_ekf.predict_stop(body.est, dt, self._noise, centre)
         else:
-            est = body_ekf.predict_constant_velocity(body.est, dt, self._noise)
+            est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, centre)
         return est.pose, est.cov[:6, :6]
 
     # -----------------------------------------------------------------------------------------

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import kabsch, ransac_rigid
-
-from omip_py.config import RigidBodiesConfig
 
 __all__ = ["Birth", "find_births"]
 

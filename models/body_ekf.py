@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from omip_py.models import se3
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "feature_jacobians",
     "innovations",
     "update",
+    "centred_covariance",
 ]
 
 HYPOTHESES = ("constant_velocity", "stop", "kinematic")
@@ -79,30 +81,59 @@ class BodyEstimate:
     cov: np.ndarray
 
 
-def _process_noise(dt: float, noise: MotionNoise) -> np.ndarray:
+def centred_covariance(cov_c: np.ndarray, centre_b: np.ndarray | None) -> np.ndarray:
+    """A (6, 6) pose covariance given about ``centre_b`` (rotation about that point), moved to the
+    body frame: ``T Exp(d_b) = T T_b_c Exp(d_c) T_b_c^-1`` so ``d_b = Ad(T_b_c) d_c``.
+
+    The body frame's origin may lie far from the body (it is camera0's), and a rotation noise
+    about that origin would move the features by the lever arm times the angle.
+    """
+    if centre_b is None:
+        return cov_c
+    Ad = se3.adjoint(se3.make_pose(t=centre_b))
+    return Ad @ cov_c @ Ad.T
+
+
+def _process_noise(dt: float, noise: MotionNoise, centre_b: np.ndarray | None) -> np.ndarray:
     q = np.array([noise.accel_rot] * 3 + [noise.accel_lin] * 3) ** 2
     Q = np.zeros((12, 12))
     Q[:6, :6] = np.diag(q * dt**3 / 3.0)
     Q[:6, 6:] = Q[6:, :6] = np.diag(q * dt**2 / 2.0)
     Q[6:, 6:] = np.diag(q * dt)
+    if centre_b is not None:
+        A = se3.adjoint(se3.make_pose(t=centre_b))
+        Ad = np.zeros((12, 12))
+        Ad[:6, :6] = Ad[6:, 6:] = A
+        Q = Ad @ Q @ Ad.T
     return Q
 
 
-def _propagate(est: BodyEstimate, twist: np.ndarray, dt: float, noise: MotionNoise) -> np.ndarray:
+def _propagate(
+    est: BodyEstimate,
+    twist: np.ndarray,
+    dt: float,
+    noise: MotionNoise,
+    centre_b: np.ndarray | None,
+) -> np.ndarray:
     step = twist * dt
     F = np.eye(12)
     F[:6, :6] = se3.adjoint(se3.exp(-step))
     F[:6, 6:] = se3.right_jacobian(step) * dt
-    return F @ est.cov @ F.T + _process_noise(dt, noise)
+    return F @ est.cov @ F.T + _process_noise(dt, noise, centre_b)
 
 
-def predict_constant_velocity(est: BodyEstimate, dt: float, noise: MotionNoise) -> BodyEstimate:
-    """Constant-velocity prediction ``dt`` seconds ahead."""
+def predict_constant_velocity(
+    est: BodyEstimate, dt: float, noise: MotionNoise, centre_b: np.ndarray | None = None
+) -> BodyEstimate:
+    """Constant-velocity prediction ``dt`` seconds ahead; the acceleration noise acts about
+    ``centre_b`` (3,), the body's centre in its frame (default: the frame's origin)."""
     pose = est.pose @ se3.exp(est.twist * dt)
-    return BodyEstimate(pose, est.twist.copy(), _propagate(est, est.twist, dt, noise))
+    return BodyEstimate(pose, est.twist.copy(), _propagate(est, est.twist, dt, noise, centre_b))
 
 
-def predict_stop(est: BodyEstimate, dt: float, noise: MotionNoise) -> BodyEstimate:
+def predict_stop(
+    est: BodyEstimate, dt: float, noise: MotionNoise, centre_b: np.ndarray | None = None
+) -> BodyEstimate:
     """Sudden-stop prediction: the body stays where it is and its twist drops to zero.
 
     The twist keeps its uncertainty, widened by the velocity given up, and is propagated like a
@@ -112,7 +143,7 @@ def predict_stop(est: BodyEstimate, dt: float, noise: MotionNoise) -> BodyEstima
     stopped = est.cov.copy()
     stopped[6:, 6:] += np.diag(est.twist**2)
     zero = np.zeros(6)
-    cov = _propagate(BodyEstimate(est.pose, zero, stopped), zero, dt, noise)
+    cov = _propagate(BodyEstimate(est.pose, zero, stopped), zero, dt, noise, centre_b)
     return BodyEstimate(est.pose.copy(), zero, cov)
 
 
@@ -122,6 +153,7 @@ def predict_to_pose(
     dt: float,
     noise: MotionNoise,
     pose_cov: np.ndarray | None = None,
+    centre_b: np.ndarray | None = None,
 ) -> BodyEstimate:
     """Prediction to a pose given from outside (the joint level's kinematic prediction).
 
@@ -131,12 +163,13 @@ def predict_to_pose(
         dt: time step (s), > 0.
         noise: process noise.
         pose_cov: optional (6, 6) covariance of ``pose`` (body frame), added to the propagated one.
+        centre_b: the body's centre (3,) in its frame, about which the process noise acts.
 
     Returns:
         The predicted state, its twist the one that carries ``est.pose`` to ``pose`` in ``dt``.
     """
     twist = se3.log(se3.inverse(est.pose) @ pose) / dt
-    cov = _propagate(est, twist, dt, noise)
+    cov = _propagate(est, twist, dt, noise, centre_b)
     if pose_cov is not None:
         cov[:6, :6] += pose_cov
     return BodyEstimate(np.array(pose, dtype=float), twist, cov)

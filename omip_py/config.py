@@ -72,9 +72,9 @@ class RigidBodiesConfig:
     hypothesis_tie_fraction: float = 0.02
     """Motion hypotheses whose inlier counts differ by at most this fraction of the body's features
     are ranked by likelihood instead."""
-    accel_noise_rot: float = 3.0
+    accel_noise_rot: float = 1.0
     """Process noise: white angular-acceleration density of a body, rad/s^2 per sqrt(Hz)."""
-    accel_noise_lin: float = 1.0
+    accel_noise_lin: float = 0.3
     """Process noise: white linear-acceleration density of a body, m/s^2 per sqrt(Hz)."""
     feature_model_std_m: float = 0.003
     """Model error added to every feature's covariance (tracking drift, body-coordinate error)."""
@@ -97,7 +97,7 @@ class RigidBodiesConfig:
     """A body below ``min_features`` for this many consecutive frames is retired, features freed."""
     max_feature_misses: int = 2
     """A feature outside its body's gate for more than this many consecutive frames is freed."""
-    body_coordinate_memory: int = 20
+    body_coordinate_memory: int = 5
     """Body-frame coordinates of a feature are the mean of its first this-many observations
     inside the gate (fixed afterwards, so that a body is not dragged by a feature leaving it)."""
     assign_window: int = 8

@@ -7,14 +7,14 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from omip_py.levels.segmentation.base import Segmentation
-from omip_py.models import se3
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from omip_py.estimator import BodyPrediction, BodySet, CameraIntrinsics, FeatureSet
+from omip_py.levels.segmentation.base import Segmentation
+from omip_py.models import se3
 
 INTRINSICS = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
 FPS = 30.0

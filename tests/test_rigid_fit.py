@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from omip_py.models import se3
 from omip_py.models.rigid_fit import kabsch, ransac_rigid
 

@@ -1,0 +1,126 @@
+"""Level 2 against synthetic ground truth: accuracy, segmentation, birth latency, camera motion,
+the RANSAC fallback and the kinematic prediction (levels/rigid_bodies.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from rigid_helpers import (
+    FPS,
+    RigidityGraphSegmenter,
+    Tracker,
+    body_part,
+    centroid_error,
+    make_scene,
+    pose_errors,
+    run_level,
+    segmentation_scores,
+)
+
+from omip_py.config import RigidBodiesConfig
+from omip_py.levels.rigid_bodies import RigidBodyLevel
+from omip_py.models import se3
+
+ONSET = 8  # frame at which the scenes' parts start to move
+
+
+def _level(config: RigidBodiesConfig | None = None, static_camera: bool = True) -> RigidBodyLevel:
+    return RigidBodyLevel(config, static_camera=static_camera, segmenter=RigidityGraphSegmenter())
+
+
+def _summary(scene, out):
+    """Per true part: birth frame, mean/max centroid error (mm), mean rotation error (deg)."""
+    res = {}
+    for k, bs in enumerate(out):
+        for b in bs.bodies[1:]:
+            part = body_part(scene, b)
+            r = res.setdefault(part, {"birth": k, "ids": set(), "c": [], "rot": []})
+            r["ids"].add(b.id)
+            r["c"].append(centroid_error(scene, b, k))
+            r["rot"].append(pose_errors(scene, b, k)[1])
+    return res
+
+
+@pytest.mark.parametrize("name", ["drawer", "door", "three"])
+def test_bodies_are_born_segmented_and_tracked_in_static_scenes(name):
+    scene = make_scene(name, frames=50, lost_per_frame=0.01)
+    out = run_level(_level(), scene)
+    res = _summary(scene, out)
+    parts = len(scene.parts) - 1
+    assert sorted(res) == list(range(1, parts + 1)), "one body per moving part"
+    for part, r in res.items():
+        onset = ONSET + (6 if (name, part) == ("three", 3) else 0)
+        assert len(r["ids"]) == 1, "a part is never split into two bodies"
+        assert r["birth"] - onset <= 20, f"birth latency {r['birth'] - onset} frames"
+        assert np.mean(r["c"]) < 3.0 and np.max(r["c"]) < 6.0
+        assert np.mean(r["rot"]) < 0.6
+    precision, recall = segmentation_scores(scene, out[-1])
+    assert precision.min() > 0.95 and recall.min() > 0.85
+
+
+def test_moving_camera_known_pose_is_as_accurate_as_a_static_camera():
+    static = make_scene("drawer", frames=45, camera="static", lost_per_frame=0.01)
+    moving = make_scene("drawer", frames=45, camera="moving", lost_per_frame=0.01)
+    e_static = _summary(static, run_level(_level(), static))[1]["c"]
+    e_moving = _summary(moving, run_level(_level(static_camera=False), moving, tf=True))[1]["c"]
+    assert np.mean(e_moving) < np.mean(e_static) + 1.0
+
+
+def test_moving_camera_estimated_from_the_static_features():
+    scene = make_scene("drawer", frames=45, camera="moving", lost_per_frame=0.01)
+    out = run_level(_level(static_camera=False), scene)
+    cam = [1000 * se3.pose_error(bs.T_c0_ck, scene.camera(k))[0] for k, bs in enumerate(out)]
+    # The drawer (40 % of the features) starts to move along the view axis at ONSET; while its
+    # motion is within the depth noise of the background it drags the camera a little (a
+    # transient), once it has left the static body the camera is back to a few mm.
+    assert max(cam) < 25.0
+    assert np.median(cam) < 5.0 and max(cam[20:]) < 12.0
+    res = _summary(scene, out)
+    assert list(res) == [1]
+    assert np.mean(res[1]["c"]) < 4.0
+
+
+def _jerk_scene(frames: int = 36, at: int = 24):
+    scene = make_scene("drawer", frames=frames)
+    # 3 cm across the drawer's constant-velocity motion (it moves towards the camera, -z): a jerk
+    # that neither the constant-velocity nor the stop hypothesis predicts
+    scene.overrides[1] = {k: se3.make_pose(t=[0.03, 0.0, 0.0]) for k in range(at, frames)}
+    return scene, at
+
+
+def test_ransac_fallback_recovers_a_sudden_jerk_and_the_filter_alone_loses_it():
+    scene, at = _jerk_scene()
+    level = _level()
+    out = run_level(level, scene)
+    body_id = out[at - 1].bodies[1].id
+    after = [bs.body(body_id) for bs in out[at + 3 :]]
+    assert all(b is not None for b in after), "the body survives the jerk"
+    assert max(centroid_error(scene, b, at + 3 + i) for i, b in enumerate(after)) < 5.0
+    assert level.fallback_counts()[body_id] >= 1
+
+    scene, at = _jerk_scene()
+    no_ransac = dataclasses.replace(RigidBodiesConfig(), use_ransac_fallback=False)
+    out = run_level(_level(no_ransac), scene)
+    after = [bs.body(body_id) for bs in out[at + 3 :]]
+    lost = [b is None or centroid_error(scene, b, at + 3 + i) > 20.0 for i, b in enumerate(after)]
+    assert all(lost), "without the fallback the body is lost or 2 cm off"
+
+
+def test_predicted_features_land_on_the_next_measurements():
+    scene = make_scene("door", frames=30)
+    level = _level()
+    tracker = Tracker(scene)
+    pred = None
+    errors = []
+    for k in range(scene.frames):
+        fs = tracker.frame(k, pred)
+        if pred is not None and k > 20:
+            truth = dict(zip(scene.ids.tolist(), tracker.prev_true.values(), strict=True))
+            pairs = zip(pred.ids.tolist(), pred.points, strict=True)
+            errors += [np.linalg.norm(p - truth[i]) for i, p in pairs if i in truth]
+        level.correct(fs, None)
+        pred = level.predict((k + 1) / FPS)
+    assert len(errors) > 2000
+    assert np.median(errors) < 0.004
