@@ -117,6 +117,7 @@ class Scene:
         self.ids = np.arange(self.n_points, dtype=np.int64)
         self.next_id = self.n_points
         self.alive = np.ones(self.n_points, bool)
+        self.label_of = dict(zip(self.ids.tolist(), self.labels.tolist(), strict=True))
 
     def _sample(self, part: int, n: int) -> np.ndarray:
         p = self.parts[part]
@@ -139,6 +140,7 @@ class Scene:
         for s in slots:
             self.local[s] = self._sample(int(self.labels[s]), 1)[0]
             self.ids[s] = self.next_id
+            self.label_of[self.next_id] = int(self.labels[s])
             self.next_id += 1
 
     def truth_body_pose(self, part: int, first_frame: int, k: int) -> np.ndarray:
@@ -187,8 +189,8 @@ class Tracker:
             for s, fid in enumerate(sc.ids.tolist()):
                 if fid not in self.prev_true:
                     continue
-                guess = pred[fid][0] if fid in pred else self.prev_true[fid]
-                if np.linalg.norm(true_ck[s] - guess) > self.capture_m:
+                guesses = [self.prev_true[fid]] + ([pred[fid][0]] if fid in pred else [])
+                if min(np.linalg.norm(true_ck[s] - g) for g in guesses) > self.capture_m:
                     sc.replace([s])
             true_c0 = sc.true_points_c0(k)
             true_ck = se3.transform_points(T_ck_c0, true_c0)
@@ -230,8 +232,7 @@ def run_level(level, scene: Scene, *, tf: bool = False, kinematic: bool = False,
 
 def body_part(scene: Scene, body) -> int:
     """The true part most of a body's supporting features lie on."""
-    lab = dict(zip(scene.ids.tolist(), scene.labels.tolist(), strict=True))
-    votes = [lab[i] for i in body.feature_ids.tolist() if i in lab]
+    votes = [scene.label_of[i] for i in body.feature_ids.tolist()]
     return int(np.bincount(votes).argmax()) if votes else -1
 
 

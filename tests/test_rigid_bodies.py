@@ -124,3 +124,42 @@ def test_predicted_features_land_on_the_next_measurements():
         pred = level.predict((k + 1) / FPS)
     assert len(errors) > 2000
     assert np.median(errors) < 0.004
+
+
+def _swinging_door(frames: int = 36, fast_at: int = 22):
+    """A door whose outer half (0.25-0.45 m from the hinge) is seen, opening at 1 deg/frame and
+    swung at 5 deg/frame from ``fast_at``: constant velocity then misses its features by 2-3 cm and
+    a feature moves 2-4 cm from its previous position."""
+    hinge = np.array([0.05, 0.0, 1.45])
+    twist = np.array([0.0, 1.0, 0.0, *(-np.cross([0.0, 1.0, 0.0], hinge))])
+
+    def angle(k: int) -> float:
+        if k <= ONSET:
+            return 0.0
+        if k <= fast_at:
+            return 1.0 * (k - ONSET)
+        return 1.0 * (fast_at - ONSET) + 5.0 * (k - fast_at)
+
+    scene = make_scene("door", frames=frames)
+    door = dataclasses.replace(
+        scene.parts[1], lo=(0.30, -0.45, 1.40), hi=(0.50, -0.05, 1.45),
+        motion=lambda k: se3.exp(twist * np.radians(angle(k))),
+    )
+    return dataclasses.replace(scene, parts=[scene.parts[0], door]), fast_at
+
+
+@pytest.mark.parametrize("kinematic", [True, False])
+def test_kinematic_prediction_keeps_a_body_through_a_fast_swing(kinematic):
+    scene, fast_at = _swinging_door()
+    # level 1 loses a feature when neither its predicted nor its previous position lies within
+    # 1.5 cm (about 5 px here) of where it went
+    out = run_level(_level(), scene, kinematic=kinematic, capture_m=0.015)
+    body = out[fast_at - 1].body(1)
+    assert body is not None and body_part(scene, body) == 1
+    after = [bs.body(1) for bs in out[fast_at + 1 :]]
+    if kinematic:
+        assert all(b is not None for b in after), "the body survives the fast swing"
+        errs = [centroid_error(scene, b, fast_at + 1 + i) for i, b in enumerate(after)]
+        assert max(errs) < 5.0
+    else:
+        assert any(b is None for b in after), "constant velocity loses the body"
