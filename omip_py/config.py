@@ -44,7 +44,101 @@ class FeaturesConfig:
     """Number of features kept alive (detection tops up to it)."""
     max_jump_m: float = 0.04
     """A tracked feature whose 3D position is further than this from its prediction (or from its
-    previous position when there is none) is rejected."""
+    previous position when there is none, or when it was re-tracked off its prediction) is
+    rejected."""
+
+    # Detection (Shi-Tomasi, cv2.goodFeaturesToTrack)
+    quality_level: float = 0.01
+    """Shi-Tomasi quality level: corners weaker than this fraction of the strongest are ignored."""
+    min_distance_px: float = 8.0
+    """Minimum pixel distance between features, new ones and existing ones alike."""
+    block_size: int = 5
+    """Shi-Tomasi block size (pixels) of the structure tensor."""
+    candidate_factor: float = 2.0
+    """Detection asks for this many candidates per free slot, so that the density policy can pick
+    the ones in the least dense regions."""
+    detect_min_free_fraction: float = 0.02
+    """Detection runs only when at least this fraction of max_features (and at least one slot) is
+    free: it saves the corner detector, the costliest step, on frames that lost almost nothing."""
+
+    # Tracking (pyramidal Lucas-Kanade, cv2.calcOpticalFlowPyrLK)
+    lk_window_px: int = 15
+    """LK window side (pixels, odd)."""
+    lk_pyramid_levels: int = 3
+    """Highest pyramid level (0 = no pyramid)."""
+    lk_max_iterations: int = 30
+    """LK iterations per pyramid level."""
+    lk_epsilon: float = 0.01
+    """LK stops when the update is smaller than this (pixels)."""
+    lk_min_eigen: float = 1e-4
+    """LK fails a feature whose spatial gradient matrix has a smaller normalised minimum
+    eigenvalue (untextured patch)."""
+    fb_pyramid_levels: int = 1
+    """Highest pyramid level of the backward (checking) track: it starts at the feature's
+    previous position, where a good track ends, so it needs no coarse levels (halves its cost
+    against ``lk_pyramid_levels`` = 3)."""
+    fb_max_error_px: float = 1.0
+    """A track whose backward track misses its start by more than this (pixels) is rejected."""
+    residual_factor: float = 3.0
+    """A track whose LK residual (mean absolute grey-level difference over the window) exceeds
+    this many times the frame's median residual is rejected (a forward-backward-consistent false
+    match on repetitive texture or an occluder; measured on the plane tests: true matches <= 7,
+    false ones >= 21 grey levels)."""
+    residual_floor: float = 10.0
+    """The residual threshold is never below this (grey levels), so that noise-free frames, whose
+    median residual is 0, do not reject good tracks."""
+    gate_sigma: float = 3.0
+    """Gate of a prediction: this many standard deviations of the projected prediction covariance
+    (plus pixel noise); a feature found outside it is re-tracked without the prediction."""
+    gate_min_px: float = 3.0
+    """The gate radius is never smaller than this (pixels)."""
+    border_px: int = 4
+    """Features closer than this to the image border are dropped (their LK window is clipped)."""
+
+    # Depth (masks, robust depth, covariance)
+    depth_min_m: float = 0.1
+    """Depths below this are treated as invalid (range of interest)."""
+    depth_max_m: float = 10.0
+    """Depths above this are treated as invalid (range of interest)."""
+    depth_edge_abs_m: float = 0.02
+    """A pixel is on a depth edge when the depth range of its 3x3 neighbourhood exceeds
+    ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2``; invalid neighbours count
+    as an edge. The same limit rejects a feature whose depth window spans a wider range."""
+    depth_edge_sigmas: float = 6.0
+    """Depth-noise standard deviations added to the depth-edge threshold, so that noise, which
+    grows with z**2, is not taken for edges far away (the range of 25 Gaussian samples is about
+    4 sigma)."""
+    depth_edge_dilate_px: int = 7
+    """Depth edges and invalid depth are dilated by this many pixels before masking features.
+    Keep it at least half the LK window: a window that straddles an edge whose far side moves
+    differently drags the feature along (measured on the plane tests: 0.6 px drift at 5 px for a
+    15 px window, none at 7 px)."""
+    depth_window_px: int = 2
+    """Half side of the window whose median valid depth is a feature's depth (2 -> 5x5)."""
+    depth_min_valid_fraction: float = 0.5
+    """A feature whose depth window has fewer valid pixels than this fraction is rejected."""
+    depth_noise_coeff: float = 1.5e-3
+    """Depth noise model of structured-light sensors: sigma_z = depth_noise_coeff * z**2 (m)."""
+    pixel_sigma_px: float = 0.5
+    """Pixel noise (standard deviation, pixels) of a tracked feature's position."""
+
+    # Density policy (AVPED section 3.6, in 3D)
+    density_radius_m: float = 0.05
+    """Radius r of the sphere in which a feature's neighbours are counted (its density); at 1 m
+    when ``density_depth_scaled``."""
+    density_depth_scaled: bool = True
+    """Scale the sphere with the feature's depth (radius r * z / 1 m, counted in the coordinates
+    (x/z, y/z, ln z)), so that density measures crowding relative to what the camera resolves at
+    that depth. With a fixed radius (the paper's), near
+    surfaces -- the parts being manipulated -- count as crowded against the far background and
+    are culled in its favour (on the plane test: 5 of 300 features on a rectangle covering 16 %
+    of the image at half the background's depth)."""
+    density_threshold_factor: float = 2.0
+    """A feature is over-dense when its neighbour count exceeds ceil(factor / N * sum of counts);
+    the paper's threshold is factor 2."""
+    max_cull_fraction: float = 0.02
+    """At most this fraction of max_features is culled for density per frame, so that level 2
+    never loses a large share of its support at once."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -134,15 +228,63 @@ class AvpedConfig:
     """AVPED online motion segmentation; defaults from the paper unless noted."""
 
     mu: float = 0.75
-    """Label-spreading weight (eq. 9)."""
+    """Label-spreading weight (eq. 10): how much the graph overrides the previous labels."""
     alpha: float = 50.0
     """Neighbour weight decay (1/m) for initialising a new point's row (eq. 13)."""
     rank: int = 3
-    """Rank l of the spectrum folded back into the AVPED matrix (section 3.7)."""
-    tau: float = 0.025
-    """Normalised-cut cost below which a segment is split (section 3.5)."""
+    """Least rank l of the spectrum folded back into the AVPED matrix (section 3.7); the rank used
+    is max(rank, number of segments), since l dimensions separate at most l + 1 segments."""
+    tau: float = 0.6
+    """Normalised-cut cost below which a segment is split (section 3.4)."""
     beta: float = 0.275
     """Weight of AVPED against biharmonic distance in the structure MST (eq. 11)."""
+    gamma_scale: float = 0.1353352832366127
+    """RBF width factor: gamma = gamma_scale / N^2 * sum(AVPED) (paper: e^-2)."""
+    gamma_floor_m: float = 0.001
+    """Least RBF width gamma (m of accumulated motion), so that a static scene, whose AVPED is only
+    residual noise, does not make every tiny difference a cut (not in the paper)."""
+    gamma_max_m: float = 0.002
+    """Cap of gamma (m; 0: no cap)."""
+    sample_period_s: float = 1.0
+    """Sampling period t_s dividing the increments (eq. 2); a constant scale of the AVPED, 1 keeps
+    it in metres of accumulated relative motion."""
+    smoothing: float = 0.2
+    """Weight of the newest distance in the per-pair exponential average that the accumulation
+    runs on (1 = raw distances as in the paper); averaging shrinks the noise by
+    sqrt(smoothing / (2 - smoothing)) (not in the paper)."""
+    deadband_sigmas: float = 3.0
+    """Half-width of the per-pair dead-band, in standard deviations of the change of the averaged
+    distance: changes inside it are taken as noise and not accumulated (not in the paper)."""
+    depth_noise: float = 1.5e-3
+    """k of the depth noise model sigma_z = k z^2 (m^-1), z the points' third coordinate, used
+    when ``update`` is given no per-point noise (structured-light sensors)."""
+    lateral_noise: float = 1e-3
+    """Lateral noise per metre of depth, sigma_xy = lateral_noise * z (about half a pixel at
+    f = 525 px), plus ``noise_floor_m``."""
+    noise_floor_m: float = 1e-3
+    """Tracking noise added to every point's sigma whatever its depth (m)."""
+    warmup_frames: int = 10
+    """Frames a new point is averaged before its pairs start to accumulate (not in the paper)."""
+    init_neighbours: int = 8
+    """Nearest existing points whose rows initialise a new point's row (eq. 13)."""
+    min_segment_points: int = 5
+    """A normalised cut that leaves fewer points on one side is not made."""
+    max_segments: int = 24
+    """No more segments than this are created."""
+    similarity: str = "avped"
+    """What the RBF similarity (eq. 8) is taken of: "embedding" (the paper: distances in the MDS
+    embedding Z) or "avped" (the AVPED d~_ij itself, the soft form of eq. 4)."""
+    merge_avped_m: float = 0.003
+    """Segments whose mean AVPED to each other is below this (m) are merged after the cuts: they
+    did not move relative to each other beyond the noise (not in the paper; 0 disables)."""
+    fold_back: bool = False
+    """Replace the AVPED matrix by its rank-l reconstruction at every clustering (section 3.7)."""
+    biharmonic_neighbours: int = 8
+    """Neighbours per point of the graph the biharmonic distance is computed on."""
+    biharmonic_modes: int = 30
+    """Lowest non-zero Laplacian eigenpairs spanning the biharmonic distance."""
+    seed: int = 0
+    """Seed of the eigen-solvers' start vectors (the only random choice of the segmenter)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -154,6 +296,64 @@ class JointsConfig:
 
     refine: bool = True
     """Batch-refine every non-rigid tree joint with gtsam at the end of a run."""
+    rot_floor_deg: float = 1.0
+    """Rotation std (deg) added to every relative-pose covariance: a pose fitted to many features
+    has a sub-millimetre covariance that would make every innovation look like an outlier."""
+    pos_floor_m: float = 0.003
+    """Translation std (m) added to every relative-pose covariance (see ``rot_floor_deg``)."""
+    memory_frames: float = 60.0
+    """Bounded memory of model selection: scores decay by ``1 - 1/memory_frames`` per frame, so a
+    pair can change its mind. The kinematic tree uses the undecayed whole-history scores."""
+    occam_nats: float = 0.05
+    """Occam penalty per static joint parameter per frame (nats); prismatic has 2, revolute 4."""
+    outlier_prob: float = 0.03
+    """Weight of the wide component of the heavy-tailed likelihood (expected outlier rate)."""
+    outlier_scale: float = 10.0
+    """Std ratio of the wide (outlier) component to the predictive density."""
+    acc_lin_m_s2: float = 1.0
+    """Random linear acceleration (spectral density sqrt, m/s^1.5) of joint values and of the free
+    motion: the same for both, so a joint with fewer free directions predicts better."""
+    acc_ang_rad_s2: float = 3.0
+    """Random angular acceleration (spectral density sqrt, rad/s^1.5), as ``acc_lin_m_s2``."""
+    axis_walk_rad: float = 0.0005
+    """Random walk of a joint axis direction (rad/sqrt(s)). Small: an axis is fixed in its parent,
+    and a larger walk lets a prismatic filter pivot about its start to follow an arc."""
+    point_walk_m: float = 0.0005
+    """Random walk of a revolute axis point (m/sqrt(s))."""
+    free_lin_speed_m_s: float = 0.3
+    """Prior std of the free motion's initial linear velocity (m/s)."""
+    free_ang_speed_rad_s: float = 1.0
+    """Prior std of the free motion's initial angular velocity (rad/s)."""
+    init_sigmas: float = 4.0
+    """A joint filter starts at the first motion above this many noise sigmas."""
+    min_init_travel_m: float = 0.01
+    """... and above this translation (m)."""
+    min_init_angle_deg: float = 3.0
+    """... and, for a revolute filter on relative poses, above this rotation (deg)."""
+    reinit_rejections: int = 6
+    """A joint filter that rejects this many measurements in a row as outliers restarts."""
+    min_travel_m: float = 0.015
+    """Prismatic may beat rigid only once its observed travel range exceeds this (m) and
+    ``eligible_sigmas`` position sigmas: tiny motions keep a pair rigid."""
+    min_angle_deg: float = 3.0
+    """On relative poses, revolute may beat the simpler models only once its swept angle exceeds
+    this (deg) and ``eligible_sigmas`` rotation sigmas: a small rotation is not a slide."""
+    min_arc_deg: float = 12.0
+    """With positions only, revolute may beat prismatic only once its arc sweeps this (deg): a
+    real drawer bends by several noise sigmas over its travel (circles of 4-15 m radius sweeping
+    under 7 deg) while doors sweep 58-84 deg: the swept angle separates them, not the residual."""
+    eligible_sigmas: float = 3.0
+    """Noise sigmas a joint's range must exceed before it may beat the simpler models."""
+    ineligible_margin_nats: float = 3.0
+    """A model not yet eligible scores at most this far below the best simpler model."""
+    tree_tie_nats: float = 0.5
+    """Edge costs within this of each other are ties, resolved towards the shallower tree."""
+    track_rate_hz: float = 30.0
+    """Frame rate assumed for pose tracks without timestamps."""
+    refine_huber_k: float = 1.345
+    """Huber threshold (in sigmas) of the batch refinement's robust loss."""
+    refine_max_iterations: int = 50
+    """Levenberg-Marquardt iteration limit of the batch refinement."""
 
 
 # ---------------------------------------------------------------------------------------------
