@@ -74,7 +74,7 @@ class FrameTruth:
 
 @lru_cache(maxsize=4)
 def _texture(seed: int) -> np.ndarray:
-    """A tileable grey texture (TILE, TILE) float32 in [0, 1] with corners at 1-10 cm scales."""
+    """A tileable grey texture (TILE, TILE) float32 in [1/6, 1] with corners at 1-10 cm scales."""
     rng = np.random.default_rng([seed, 6])
     f = np.fft.fftfreq(TILE)
     r = np.hypot(f[:, None], f[None, :])
@@ -84,7 +84,8 @@ def _texture(seed: int) -> np.ndarray:
     spec = amp * np.exp(2j * np.pi * rng.random((TILE, TILE)))
     noise = np.real(np.fft.ifft2(spec))
     noise = (noise - noise.mean()) / noise.std()
-    return (0.5 + 0.5 * np.tanh(1.3 * noise)).astype(np.float32)
+    # Grey levels from 40 to 240 out of 240: no face is pitch black or saturated.
+    return ((40.0 + 100.0 * (1.0 + np.tanh(1.3 * noise))) / 240.0).astype(np.float32)
 
 
 def _box_faces(box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,15 +152,15 @@ class Renderer:
         self.vertex_owner = np.zeros(len(self.vertices), dtype=np.int64)
         self.vertex_owner[self.triangles.reshape(-1)] = np.repeat(self.tri_owner, 3)
         # Texel coordinates of each triangle's corners, for interpolation at the hits.
-        # Per-triangle table (T + 1, 12), the last row for "no hit": texel coordinates of corner 0
-        # and the edges to corners 1 and 2, colour, normal (filled per frame).
+        # Per-triangle table (T + 1, 10), the last row for "no hit": texel coordinates of corner 0
+        # and the edges to corners 1 and 2, colour (grey 1 maps to level 240), plane offset.
         t_tex = self.tex[self.triangles]
-        table = np.zeros((len(self.triangles) + 1, 12), np.float32)
+        table = np.zeros((len(self.triangles) + 1, 10), np.float32)
         table[:-1, 0:2] = t_tex[:, 0]
         table[:-1, 2:4] = t_tex[:, 1] - t_tex[:, 0]
         table[:-1, 4:6] = t_tex[:, 2] - t_tex[:, 0]
-        table[:-1, 6:9] = self.tri_tint
-        table[-1, 6:9] = 30.0 / 240.0
+        table[:-1, 6:9] = self.tri_tint * 240.0
+        table[-1, 6:9] = 30.0
         self._table = table
         self._noise = _NoisePool(options.height * options.width * 3, options.seed)
         W, H = options.width, options.height
@@ -169,7 +170,7 @@ class Renderer:
         rays[..., 4] = (v - options.cy) / options.fy
         rays[..., 5] = 1.0
         self._rays = o3d.core.Tensor(rays)
-        self._ray_units = rays[..., 3:] / np.linalg.norm(rays[..., 3:], axis=2, keepdims=True)
+        self._inv_ray_norm = (1.0 / np.linalg.norm(rays[..., 3:], axis=2)).astype(np.float32)
         self._T_ck_w = np.linalg.inv(self.motion.T_w_ck)
 
     @property
@@ -215,7 +216,8 @@ class Renderer:
         tri_idx = np.append(tri_idx, len(self.triangles))
         tri = tri_idx[np.minimum(prim, len(tri_idx) - 1)]
 
-        # Per-triangle normals in camera k give the shading and the incidence angle.
+        # Per-triangle normals in camera k give the shading, and the planes' offsets the
+        # incidence angle: on a plane n.X = c, a pixel's hit X = z d has cos = |c| / (z |d|).
         tv = verts[self.triangles]
         n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
         n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -223,27 +225,27 @@ class Renderer:
         shade = 0.55 + 0.45 * np.clip(n @ light_ck, 0.0, 1.0)
         table = self._table.copy()
         table[:-1, 6:9] *= shade[:, None]
-        table[:-1, 9:12] = n
+        table[:-1, 9] = np.abs(np.einsum("ti,ti->t", n, tv[:, 0]))
         # One gather of everything a pixel needs from its triangle.
         g = np.take(table, tri, axis=0)
-        b0, b1 = bary[..., 0:1], bary[..., 1:2]
-        tx = g[..., 0:2] + b0 * g[..., 2:4] + b1 * g[..., 4:6]
-        grey = cv2.remap(self.texture, tx[..., 0], tx[..., 1], cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_WRAP)
-        rgb = (40.0 + 200.0 * grey)[..., None] * g[..., 6:9]
+        tx = g[..., 2:4] * bary[..., 0:1]
+        tx += g[..., 0:2]
+        tx += g[..., 4:6] * bary[..., 1:2]
+        grey = cv2.remap(self.texture, tx, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        rgb = g[..., 6:9] * grey[..., None]
         labels = np.append(self.tri_owner, np.int16(NO_LABEL))[tri]
         depth_true = np.where(valid, z, np.float32(np.nan))
 
         if opts.noise == "kinect":
             rng = np.random.default_rng([opts.seed, 5, k])
-            d = self._ray_units
-            cos_inc = np.abs(g[..., 9] * d[..., 0] + g[..., 10] * d[..., 1]
-                             + g[..., 11] * d[..., 2])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cos_inc = g[..., 9] * self._inv_ray_norm / z
             depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
             rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
+            np.maximum(rgb, 0.0, out=rgb)
         else:
             depth = depth_true.copy()
-        rgb8 = np.clip(rgb + 0.5, 0, 255).astype(np.uint8)
+        rgb8 = cv2.convertScaleAbs(rgb)  # rounds and saturates at 255
         frame = Frame(
             index=k,
             stamp=float(self.motion.timeline.stamps[k]),
