@@ -36,6 +36,8 @@ TEXEL_M = 0.0025
 TILE = 1024
 #: Depth noise of a structured-light sensor: sigma = DEPTH_SIGMA_Z2 * z^2 (m).
 DEPTH_SIGMA_Z2 = 1.5e-3
+#: Correlation length (Gaussian sigma, pixels) of the depth noise.
+DEPTH_NOISE_CORRELATION_PX = 1.5
 #: Relative depth jump between neighbouring pixels that counts as a depth edge.
 EDGE_JUMP = 0.03
 #: Cosine of the incidence angle below which the sensor returns no depth.
@@ -162,7 +164,7 @@ class Renderer:
         table[:-1, 6:9] = self.tri_tint * 240.0
         table[-1, 6:9] = 30.0
         self._table = table
-        self._noise = _NoisePool(options.height * options.width * 3, options.seed)
+        self._noise = _NoisePool(options.height, options.width, options.seed)
         W, H = options.width, options.height
         u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
         rays = np.zeros((H, W, 6), dtype=np.float32)
@@ -262,16 +264,25 @@ class Renderer:
 
 
 class _NoisePool:
-    """Pre-drawn Gaussian and uniform numbers; each frame reads them from a seeded random offset.
+    """Pre-drawn noise; each frame reads it at a seeded random offset.
 
-    Drawing 1.2 million fresh numbers a frame costs more than the ray casting; a pool twice the
-    size of a frame read at a random offset gives noise that no estimator can tell from fresh.
+    Drawing a million fresh numbers a frame costs more than the ray casting; a pool twice the size
+    of a frame read at a random offset gives noise no estimator can tell from fresh. Depth noise
+    is spatially correlated over a few pixels, as a structured-light sensor's is (it matches
+    windows of the projected pattern); that also keeps compressed depth images small.
     """
 
-    def __init__(self, size: int, seed: int):
+    def __init__(self, height: int, width: int, seed: int):
+        import cv2
+
         rng = np.random.default_rng([seed, 8])
+        size = height * width * 3
         self._gauss = rng.standard_normal(2 * size, dtype=np.float32)
         self._unif = rng.random(2 * size, dtype=np.float32)
+        field = rng.standard_normal((2 * height, 2 * width), dtype=np.float32)
+        field = cv2.GaussianBlur(field, (0, 0), DEPTH_NOISE_CORRELATION_PX,
+                                 borderType=cv2.BORDER_REFLECT)
+        self._depth_field = field / field.std()
 
     def _take(self, pool: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator):
         n = int(np.prod(shape))
@@ -284,6 +295,13 @@ class _NoisePool:
     def uniform(self, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
         return self._take(self._unif, shape, rng)
 
+    def depth_field(self, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+        """Unit-variance, spatially correlated noise (H, W)."""
+        h, w = shape
+        y0 = int(rng.integers(0, self._depth_field.shape[0] - h + 1))
+        x0 = int(rng.integers(0, self._depth_field.shape[1] - w + 1))
+        return self._depth_field[y0:y0 + h, x0:x0 + w]
+
 
 def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: _NoisePool,
                   rng: np.random.Generator) -> np.ndarray:
@@ -291,7 +309,7 @@ def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: 
     import cv2
 
     zf = np.nan_to_num(z, nan=0.0)
-    noise = pool.normal(z.shape, rng) * np.float32(DEPTH_SIGMA_Z2)
+    noise = pool.depth_field(z.shape, rng) * np.float32(DEPTH_SIGMA_Z2)
     out = np.rint((zf + noise * zf * zf) * 1000.0) / np.float32(1000.0)
     # Depth edges: a neighbour more than EDGE_JUMP * z away (or no surface); dilated by a pixel.
     big = np.where(np.isfinite(z), z, 1e3).astype(np.float32)
