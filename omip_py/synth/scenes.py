@@ -27,6 +27,7 @@ __all__ = [
     "SceneSpec",
     "list_scenes",
     "get_scene",
+    "ROOM_BOXES",
 ]
 
 
@@ -182,8 +183,8 @@ class SceneSpec:
         return tuple(p.name for p in self.parts)
 
 
-# The room: floor and back wall, shared by every scene.
-_ROOM = (
+# The room: floor and back wall, the first boxes of every scene's static part.
+ROOM_BOXES = _ROOM = (
     _box((-2.5, 2.5), (-2.5, 0.8), (-0.05, 0.0)),
     _box((-2.5, 2.5), (0.75, 0.8), (0.0, 2.6)),
 )

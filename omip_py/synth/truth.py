@@ -28,7 +28,7 @@ from omip_py.errors import InputError
 from omip_py.estimator import CameraIntrinsics
 from omip_py.synth.kinematics import SceneMotion, scene_motion
 from omip_py.synth.options import SynthOptions
-from omip_py.synth.scenes import SceneSpec, get_scene
+from omip_py.synth.scenes import ROOM_BOXES, SceneSpec, get_scene
 
 __all__ = [
     "JointTruth",
@@ -92,7 +92,8 @@ class SceneTruth:
             ``omip_py.estimator.BodyState.pose``).
         T_c0_ck: (F, 4, 4) camera pose per frame in camera0.
         stamps: (F,) seconds.
-        centers: (P, 3) centre of each part's boxes in camera0 at frame 0.
+        centers: (P, 3) centre of each part's main box in camera0 at frame 0 (for the static
+            part, of the carcass the moving parts hang on).
         hand_present: (F,) bool, True where the occluding hand is in view-able scene.
         T_c0_hand: (F, 4, 4) pose of the hand's frame in camera0.
         label_frames: frames with a stored label image (empty until rendered).
@@ -221,8 +222,10 @@ def truth_from_motion(scene: SceneSpec, options: SynthOptions, motion: SceneMoti
     """The ground truth of a scene from its computed motion."""
     T_c0_w = np.linalg.inv(motion.T_w_c0)
     R_c0_w, t_c0_w = T_c0_w[:3, :3], T_c0_w[:3, 3]
+    # A part's centre is that of its main box; for the static part, of the object's carcass.
     centers_w = np.array(
-        [np.mean([b.center for b in p.boxes[:1]], axis=0) for p in scene.parts]
+        [(p.boxes[min(len(ROOM_BOXES), len(p.boxes) - 1)] if i == 0 else p.boxes[0]).center
+         for i, p in enumerate(scene.parts)]
     )
     centers = centers_w @ R_c0_w.T + t_c0_w
     joints = []
