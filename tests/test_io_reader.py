@@ -65,8 +65,10 @@ def test_camera_pose_from_a_tf_chain(tmp_path: Path, fmt: str) -> None:
                 image_pair(bag, 0.01 * k + 0.001)
     with open_recording(path) as rec:
         frames = list(rec.frames())
+        later = list(rec.frames(start=0.5))  # seeks past the static transforms
     assert len(frames) == 30
-    for f in frames:
+    assert len(later) == 14 and later[0].stamp > 0.5
+    for f in frames + later:
         want = T_world_base @ T_base_link(f.stamp) @ T_link_optical
         np.testing.assert_allclose(f.T_world_camera, want, atol=2e-5)
 

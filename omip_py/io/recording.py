@@ -238,6 +238,11 @@ class BagRecording(Recording):
         camera_frame = self.choice.rgb.frame_id
         count = 0
         with_pose = 0
+        if start and "/tf_static" in self.choice.tf:
+            # Static transforms are latched at the start of a recording, before the seek point.
+            for _, _, msg in src.messages({"/tf_static"}):
+                for stamp, parent, child, T in m.transforms_of(msg):
+                    tf.add(stamp, parent, child, T, True)
         try:
             for topic, t_ns, msg in src.messages(topics, begin_ns if start else None):
                 if end_ns is not None and t_ns >= end_ns:

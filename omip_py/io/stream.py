@@ -53,7 +53,7 @@ class StampPairer:
         capacity: the most items a buffer holds before the oldest is forced out.
     """
 
-    def __init__(self, tolerance: float = 0.02, reorder: int = 5, capacity: int = 64) -> None:
+    def __init__(self, tolerance: float = 0.02, reorder: int = 5, capacity: int = 32) -> None:
         self.tolerance = tolerance
         self.reorder = reorder
         self.capacity = capacity
