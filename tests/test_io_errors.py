@@ -314,3 +314,11 @@ def test_out_of_order_and_duplicate_frames(tmp_path: Path) -> None:
     assert len(frames) == 20
     assert "reordered" in warnings and "dropped" in warnings
     assert [f.index for f in frames] == list(range(20))
+
+
+def test_camera_info_of_registered_depth_serves_colour(tmp_path: Path) -> None:
+    path = tmp_path / "reginfo.bag"
+    write_bag(path, infos=("/camera/depth_registered/camera_info",), n=3)
+    with open_recording(path) as rec:
+        assert rec.info_topic == "/camera/depth_registered/camera_info"
+        assert next(rec.frames()).intrinsics == INTR

@@ -234,10 +234,12 @@ def choose_topics(topics: dict[str, TopicMeta], peek: Callable[[str], Any], *,
         notes.append(f"camera info: {info} (given)")
     else:
         info = _beside(rgb.name, infos)
-        if info is None and len(infos) == 1 and group_of(depth.name) == group_of(infos[0]):
-            # A registered depth image is in the colour camera's geometry: its info fits colour
-            # when the sizes agree (checked when frames are paired).
-            info = infos[0]
+        registered = any(k in depth.name.lower() for k in _REGISTERED) or (
+            bool(depth.frame_id) and depth.frame_id == rgb.frame_id)
+        if info is None and registered:
+            # A registered depth image is in the colour camera's geometry, so its CameraInfo
+            # describes the colour camera too (the sizes are checked when frames are paired).
+            info = _beside(depth.name, infos)
         if info:
             notes.append(f"camera info: {info}")
         else:
