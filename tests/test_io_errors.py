@@ -322,3 +322,22 @@ def test_camera_info_of_registered_depth_serves_colour(tmp_path: Path) -> None:
     with open_recording(path) as rec:
         assert rec.info_topic == "/camera/depth_registered/camera_info"
         assert next(rec.frames()).intrinsics == INTR
+
+
+def test_a_broken_image_among_good_ones_is_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "onebad.bag"
+    with BagWriter(path, "ros1") as bag:
+        s = bag.store
+        for f in frames_for(12):
+            t = f.stamp
+            bag.write(INFO, m.CAMERA_INFO, t, m.make_camera_info(s, t, FRAME, INTR))
+            bag.write(RGB, m.IMAGE, t, m.make_image(s, t, FRAME, f.rgb, "rgb8"))
+            depth = m.make_image(s, t, FRAME, m.depth_to_mm(f.depth), "16UC1")
+            if f.index == 6:
+                depth.data = depth.data[:100]  # fewer bytes than the image needs
+            bag.write(REG, m.IMAGE, t, depth)
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+        assert any("1 frames could not be decoded" in w for w in rec.warnings)
+    assert [round(f.stamp - 10.0, 4) for f in frames] == [round(i / 30, 4) for i in range(12)
+                                                          if i != 6]

@@ -203,7 +203,14 @@ class BagRecording(Recording):
         if not msgs:
             raise InputError(f"{self.path}: depth topic {self.depth_topic!r} has no readable "
                              "messages")
-        depths = [m.decode_depth(self.choice.depth.msgtype, x, self.depth_topic) for x in msgs]
+        depths, errors = [], []
+        for msg in msgs:
+            try:
+                depths.append(m.decode_depth(self.choice.depth.msgtype, msg, self.depth_topic))
+            except InputError as err:
+                errors.append(err)
+        if not depths:
+            raise InputError(f"{self.path}: {errors[0]}") from errors[0]
         size = (depths[0].shape[1], depths[0].shape[0])
         self._depth_size = size
         depth_info = (self._peek(self.choice.depth_info) if self.choice.depth_info else None)
@@ -221,7 +228,9 @@ class BagRecording(Recording):
             )
 
     def _warn_source(self) -> None:
-        for w in self.source.warnings:
+        # Counts of skipped messages grow while reading: keep only the latest line of each.
+        self.warnings[:] = [w for w in self.warnings if " undecodable messages on " not in w]
+        for w in self.source.all_warnings():
             self._warn(w)
         if not self.source.complete:
             self.complete = False
@@ -243,35 +252,34 @@ class BagRecording(Recording):
             for _, _, msg in src.messages({"/tf_static"}):
                 for stamp, parent, child, T in m.transforms_of(msg):
                     tf.add(stamp, parent, child, T, True)
+        bad = 0
+        first_error: InputError | None = None
+        stream = self._pairs(src.messages(topics, begin_ns if start else None), end_ns, pairer,
+                             tf)
         try:
-            for topic, t_ns, msg in src.messages(topics, begin_ns if start else None):
-                if end_ns is not None and t_ns >= end_ns:
-                    break
-                if topic == self.rgb_topic:
-                    pairer.push("colour", self._stamp(msg, t_ns), msg)
-                elif topic == self.depth_topic:
-                    pairer.push("depth", self._stamp(msg, t_ns), msg)
-                else:
-                    for stamp, parent, child, T in m.transforms_of(msg):
-                        tf.add(stamp, parent, child, T, topic == "/tf_static")
-                    continue
-                for pair in pairer.pop():
+            for pair in stream:
+                try:
                     frame = self._frame(count, pair, tf, camera_frame)
-                    with_pose += frame.T_world_camera is not None
-                    yield frame
-                    count += 1
-                    if max_frames is not None and count >= max_frames:
-                        return
-            for pair in pairer.pop(final=True):
-                frame = self._frame(count, pair, tf, camera_frame)
+                except InputError as err:
+                    # A broken image among good ones is skipped; only a stream that never
+                    # decodes is refused.
+                    bad += 1
+                    if count == 0 and bad >= DEPTH_CHECK_FRAMES:
+                        raise
+                    first_error = first_error or err
+                    continue
                 with_pose += frame.T_world_camera is not None
                 yield frame
                 count += 1
                 if max_frames is not None and count >= max_frames:
                     return
         finally:
+            stream.close()
             for w in pairer.counts.warnings(self.pair_tolerance):
                 self._warn(w)
+            if bad:
+                self._warn(f"{bad} frames could not be decoded and were skipped (first: "
+                           f"{first_error})")
             self._warn_source()
             if tf and with_pose < count:
                 self._warn(f"TF is present but {count - with_pose} of {count} frames have no "
@@ -281,6 +289,23 @@ class BagRecording(Recording):
                 f"{self.path}: no colour image on {self.rgb_topic!r} has a depth image on "
                 f"{self.depth_topic!r} within {self.pair_tolerance * 1e3:.0f} ms of its stamp"
             )
+
+    def _pairs(self, messages: Iterator[tuple[str, int, Any]], end_ns: int | None,
+               pairer: StampPairer, tf: TfBuffer) -> Iterator[tuple[float, Any, float, Any]]:
+        """Settled colour/depth pairs of a message stream; TF messages go into ``tf``."""
+        for topic, t_ns, msg in messages:
+            if end_ns is not None and t_ns >= end_ns:
+                break
+            if topic == self.rgb_topic:
+                pairer.push("colour", self._stamp(msg, t_ns), msg)
+            elif topic == self.depth_topic:
+                pairer.push("depth", self._stamp(msg, t_ns), msg)
+            else:
+                for stamp, parent, child, T in m.transforms_of(msg):
+                    tf.add(stamp, parent, child, T, topic == "/tf_static")
+                continue
+            yield from pairer.pop()
+        yield from pairer.pop(final=True)
 
     @staticmethod
     def _stamp(msg: Any, t_ns: int) -> float:

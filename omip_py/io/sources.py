@@ -45,6 +45,8 @@ class BagSource:
         self.end_ns = 0
         self.complete = True
         self.warnings: list[str] = []
+        self.path = Path()
+        self._skipped: dict[str, tuple[int, str]] = {}
 
     def messages(self, topics: set[str], start_ns: int | None = None
                  ) -> Iterator[tuple[str, int, Any]]:
@@ -62,6 +64,16 @@ class BagSource:
 
     def close(self) -> None:
         """Release the file."""
+
+    def all_warnings(self) -> list[str]:
+        """The warnings, with one line per topic that had undecodable messages."""
+        return [*self.warnings, *(
+            f"{self.path}: skipped {n} undecodable messages on {topic!r} (first: {first})"
+            for topic, (n, first) in sorted(self._skipped.items()))]
+
+    def _skip(self, topic: str, err: BaseException) -> None:
+        n, first = self._skipped.get(topic, (0, str(err)))
+        self._skipped[topic] = (n + 1, first)
 
     def _stop(self, path: Path, err: BaseException) -> None:
         """Mark the stream incomplete after an unreadable part."""
@@ -129,8 +141,7 @@ class AnySource(BagSource):
             try:
                 msg = self._reader.deserialize(raw, conn.msgtype)
             except errors as err:
-                self.warnings.append(f"{self.path}: skipped an undecodable message on "
-                                     f"{conn.topic!r} ({err})")
+                self._skip(conn.topic, err)
                 continue
             yield conn.topic, t_ns, msg
 
@@ -153,7 +164,7 @@ class Ros1ScanSource(BagSource):
         self.store = get_typestore(Stores.EMPTY)
         counts: dict[str, int] = {}
         first = last = None
-        for kind, payload in self._records(record_errors=False):
+        for kind, payload in self._records():
             if kind == "conn":
                 cid, topic, msgtype, msgdef = payload
                 if cid not in self._conns:
@@ -180,7 +191,7 @@ class Ros1ScanSource(BagSource):
             self.topics[topic] = TopicMeta(topic, msgtype, counts.get(topic, 0))
         self.start_ns, self.end_ns = first or 0, (last or 0) + 1
 
-    def _records(self, record_errors: bool) -> Iterator[tuple[str, Any]]:
+    def _records(self) -> Iterator[tuple[str, Any]]:
         """Connection and message records in file order; stops at the first unreadable one."""
         from rosbags.rosbag1.reader import Header, ReaderError, RecordType, decompressors
 
@@ -240,7 +251,7 @@ class Ros1ScanSource(BagSource):
 
     def messages(self, topics: set[str], start_ns: int | None = None
                  ) -> Iterator[tuple[str, int, Any]]:
-        for kind, payload in self._records(record_errors=True):
+        for kind, payload in self._records():
             if kind != "msg":
                 continue
             cid, t_ns, raw = payload
@@ -250,8 +261,7 @@ class Ros1ScanSource(BagSource):
             try:
                 msg = self.store.deserialize_ros1(raw, msgtype)
             except Exception as err:  # noqa: BLE001 - corrupt payloads are skipped, reported
-                self.warnings.append(f"{self.path}: skipped an undecodable message on "
-                                     f"{topic!r} ({err})")
+                self._skip(topic, err)
                 continue
             yield topic, t_ns, msg
 
@@ -357,8 +367,7 @@ class McapScanSource(BagSource):
             try:
                 msg = self.store.deserialize_cdr(raw, msgtype)
             except Exception as err:  # noqa: BLE001 - corrupt payloads are skipped, reported
-                self.warnings.append(f"{self.path}: skipped an undecodable message on "
-                                     f"{topic!r} ({err})")
+                self._skip(topic, err)
                 continue
             yield topic, t_ns, msg
 
