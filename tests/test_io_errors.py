@@ -283,6 +283,10 @@ def test_interrupted_ros1_bag_without_index(tmp_path: Path) -> None:
         assert any("interrupted" in w for w in rec.warnings)
     assert 0.3 * n < len(frames) < n
     assert all(np.array_equal(f.rgb, colour(f.index)) for f in frames)
+    # What a killed `rosbag record` leaves is named x.bag.active.
+    active = path.rename(tmp_path / "killed.bag.active")
+    with open_recording(active) as rec:
+        assert len(list(rec.frames())) == len(frames) and not rec.complete
 
 
 def test_ros2_folder_without_metadata(tmp_path: Path) -> None:

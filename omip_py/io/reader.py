@@ -45,7 +45,7 @@ def open_recording(path: str | Path, *, rgb_topic: str | None = None,
             f"{p}: a folder that is neither a ROS2 bag (no metadata.yaml) nor a TUM RGB-D folder "
             "(no rgb.txt and depth.txt)"
         )
-    if p.is_file() and p.suffix not in (".bag", ".mcap", ".db3"):
+    if p.is_file() and p.suffix not in (".bag", ".mcap", ".db3") and not _has_bag_magic(p):
         raise InputError(f"{p}: not a recording; expected a ROS1 .bag, a ROS2 bag folder, "
                          "an .mcap or .db3 file, or a TUM RGB-D folder")
     source = open_bag_source(p)
@@ -56,3 +56,14 @@ def open_recording(path: str | Path, *, rgb_topic: str | None = None,
     except BaseException:
         source.close()
         raise
+
+
+def _has_bag_magic(path: Path) -> bool:
+    """True for a ROS1 bag or MCAP file under another name (``x.bag.active`` of a killed
+    ``rosbag record``)."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(13)
+    except OSError:
+        return False
+    return head == b"#ROSBAG V2.0\n" or head.startswith(b"\x89MCAP0\r\n")

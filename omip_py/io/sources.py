@@ -417,12 +417,23 @@ def open_bag_source(path: Path) -> BagSource:
                              f".mcap/.db3 file; found {len(files)}")
         note = f"{path}: no metadata.yaml (was the recording interrupted?); read {files[0].name}"
         path = files[0]
+    if path.is_file() and path.suffix not in (".bag", ".mcap", ".db3"):
+        # A bag under another name, e.g. the x.bag.active a killed `rosbag record` leaves.
+        if _is_ros1(path):
+            source: BagSource = Ros1ScanSource(path, "the bag was not closed")
+        elif _is_mcap(path):
+            source = McapScanSource(path, "the MCAP file was not closed")
+        else:
+            raise InputError(f"{path}: not a recording")
+        if not source.topics:
+            raise InputError(f"{path}: no readable message in this unfinished bag")
+        return source
     if path.is_dir():
         files = sorted([*path.glob("*.mcap")])
         if len(files) == 1 and not _has_mcap_footer(files[0]):
             return _scan_mcap(files[0], "the file has no MCAP footer")
     try:
-        source: BagSource = AnySource(path)
+        source = AnySource(path)
         if note:
             source.warnings.append(note)
         return source
