@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
@@ -25,7 +26,7 @@ _K_RTOL = 0.02
 """Relative tolerance when comparing two camera matrices for 'the same camera'."""
 
 
-class Recording:
+class Recording(ABC):
     """An RGB-D recording open for reading (a context manager).
 
     Attributes:
@@ -48,6 +49,7 @@ class Recording:
         self.depth_topic: str | None = None
         self.info_topic: str | None = None
 
+    @abstractmethod
     def frames(self, start: float | None = None, duration: float | None = None,
                max_frames: int | None = None) -> Iterator[Frame]:
         """The RGB-D frames, streamed in stamp order.
@@ -61,15 +63,14 @@ class Recording:
             Frames with ``index`` counting from 0.
 
         Raises:
-            InputError: nothing could be paired, or an image cannot be decoded.
+            InputError: nothing could be paired, or no image of the stream decodes.
         """
-        raise NotImplementedError
 
+    @abstractmethod
     def describe(self) -> dict[str, Any]:
         """Topics, types, counts, rates, resolution and the chosen topics, as a JSON-able dict."""
-        raise NotImplementedError
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - nothing to release unless a subclass holds a file
         """Release the files."""
 
     def __enter__(self) -> Recording:
