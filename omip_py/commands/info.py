@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from typing import Any
 
 
@@ -25,7 +27,12 @@ def run(args: argparse.Namespace) -> int:
 
     with open_from_args(args) as rec:
         desc = rec.describe()
-    print(json.dumps(desc, indent=2) if args.json else format_description(desc))
+    try:
+        print(json.dumps(desc, indent=2) if args.json else format_description(desc))
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader of the output (e.g. `| head`) has gone: not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
