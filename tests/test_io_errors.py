@@ -283,6 +283,10 @@ def test_interrupted_ros1_bag_without_index(tmp_path: Path) -> None:
         assert any("interrupted" in w for w in rec.warnings)
     assert 0.3 * n < len(frames) < n
     assert all(np.array_equal(f.rgb, colour(f.index)) for f in frames)
+    # What a killed `rosbag record` leaves is named x.bag.active.
+    active = path.rename(tmp_path / "killed.bag.active")
+    with open_recording(active) as rec:
+        assert len(list(rec.frames())) == len(frames) and not rec.complete
 
 
 def test_ros2_folder_without_metadata(tmp_path: Path) -> None:
@@ -314,3 +318,30 @@ def test_out_of_order_and_duplicate_frames(tmp_path: Path) -> None:
     assert len(frames) == 20
     assert "reordered" in warnings and "dropped" in warnings
     assert [f.index for f in frames] == list(range(20))
+
+
+def test_camera_info_of_registered_depth_serves_colour(tmp_path: Path) -> None:
+    path = tmp_path / "reginfo.bag"
+    write_bag(path, infos=("/camera/depth_registered/camera_info",), n=3)
+    with open_recording(path) as rec:
+        assert rec.info_topic == "/camera/depth_registered/camera_info"
+        assert next(rec.frames()).intrinsics == INTR
+
+
+def test_a_broken_image_among_good_ones_is_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "onebad.bag"
+    with BagWriter(path, "ros1") as bag:
+        s = bag.store
+        for f in frames_for(12):
+            t = f.stamp
+            bag.write(INFO, m.CAMERA_INFO, t, m.make_camera_info(s, t, FRAME, INTR))
+            bag.write(RGB, m.IMAGE, t, m.make_image(s, t, FRAME, f.rgb, "rgb8"))
+            depth = m.make_image(s, t, FRAME, m.depth_to_mm(f.depth), "16UC1")
+            if f.index == 6:
+                depth.data = depth.data[:100]  # fewer bytes than the image needs
+            bag.write(REG, m.IMAGE, t, depth)
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+        assert any("1 frames could not be decoded" in w for w in rec.warnings)
+    assert [round(f.stamp - 10.0, 4) for f in frames] == [round(i / 30, 4) for i in range(12)
+                                                          if i != 6]
