@@ -109,13 +109,18 @@ class AvpedConfig:
     """Frames a new point is averaged before its pairs start to accumulate (not in the paper)."""
     init_neighbours: int = 8
     """Nearest existing points whose rows initialise a new point's row (eq. 13)."""
-    min_segment_points: int = 5
+    min_segment_points: int = 10
     """A normalised cut that leaves fewer points on one side is not made."""
     max_segments: int = 24
     """No more segments than this are created."""
     similarity: str = "avped"
     """What the RBF similarity (eq. 8) is taken of: "embedding" (the paper: distances in the MDS
     embedding Z) or "avped" (the AVPED d~_ij itself, the soft form of eq. 4)."""
+    cut_search: bool = True
+    """Split a label's second eigenvector where the normalised cut costs least (Shi and Malik)
+    rather than at its mean (the paper)."""
+    respread: int = 0
+    """Label-spreading passes run again after the cuts, with the cut labels as prior."""
     merge_avped_m: float = 0.003
     """Segments whose mean AVPED to each other is below this (m) are merged after the cuts: they
     did not move relative to each other beyond the noise (not in the paper; 0 disables)."""

@@ -154,12 +154,35 @@ def _spread_labels(W: np.ndarray, Y0: np.ndarray, mu: float, iters: int = 60) ->
     return Y
 
 
-def _normalised_cut(W: np.ndarray, seed: int) -> tuple[np.ndarray, float]:
-    """Two-way normalised cut of a graph (Shi-Malik), split at the mean of the indicator.
+def _best_threshold(W: np.ndarray, d: np.ndarray, y: np.ndarray, min_size: int) -> np.ndarray:
+    """The split of the nodes sorted by y (a prefix) with the least normalised-cut cost, both
+    sides keeping at least ``min_size`` nodes (a few outliers are always cheapest to cut off)."""
+    order = np.argsort(y)
+    Ws = W[np.ix_(order, order)]
+    ds = d[order]
+    inner = np.cumsum(2.0 * np.tril(Ws, -1).sum(axis=1) + np.diag(Ws))[:-1]
+    vol = np.cumsum(ds)[:-1]
+    total = ds.sum()
+    cut = vol - inner
+    cost = cut / np.maximum(vol, 1e-300) + cut / np.maximum(total - vol, 1e-300)
+    lo, hi = max(min_size - 1, 0), max(y.size - min_size, 1)
+    k = lo + int(np.argmin(cost[lo:hi])) if hi > lo else int(np.argmin(cost))
+    side = np.zeros(y.size, dtype=bool)
+    side[order[: k + 1]] = True
+    return side
+
+
+def _normalised_cut(
+    W: np.ndarray, seed: int, search: bool, min_size: int = 1
+) -> tuple[np.ndarray, float]:
+    """Two-way normalised cut of a graph (Shi-Malik) by its second eigenvector.
 
     Args:
         W: (n, n) similarity of the sub-graph.
         seed: seed of the eigen-solver's start vector.
+        search: split the eigenvector where the cut costs least (Shi-Malik's search) instead of at
+            its mean (the AVPED paper).
+        min_size: least nodes on either side of a searched split.
 
     Returns:
         (n,) bool side of each node and the normalised-cut cost.
@@ -172,7 +195,7 @@ def _normalised_cut(W: np.ndarray, seed: int) -> tuple[np.ndarray, float]:
     if vecs.shape[1] < 2:
         return np.zeros(W.shape[0], dtype=bool), np.inf
     y = vecs[:, 1] * s
-    side = y > y.mean()
+    side = _best_threshold(W, d, y, min_size) if search else y > y.mean()
     if side.all() or not side.any():
         return side, np.inf
     cut = W[np.ix_(side, ~side)].sum()
@@ -478,13 +501,21 @@ class AvpedSegmenter:
         if present.size == 0:
             labels = np.full(n, self._first_label(), dtype=np.int64)
         else:
-            Y0 = (prior[:, None] == present[None, :]).astype(np.float64)
-            Y = _spread_labels(W, Y0, cfg.mu)
-            labels = present[np.argmax(Y, axis=1)]
-            lost = Y.max(axis=1) <= 0.0
-            labels[lost & (prior >= 0)] = prior[lost & (prior >= 0)]
+            labels = self._spread(W, prior)
         labels = self._split(labels, Z, A, floor)
+        for _ in range(cfg.respread):
+            labels = self._spread(W, labels)
         return self._merge(labels, A)
+
+    def _spread(self, W: np.ndarray, prior: np.ndarray) -> np.ndarray:
+        """Labels after label spreading (eq. 10) from ``prior`` (N,), -1 for unlabelled."""
+        present = np.unique(prior[prior >= 0])
+        Y0 = (prior[:, None] == present[None, :]).astype(np.float64)
+        Y = _spread_labels(W, Y0, self.config.mu)
+        labels = present[np.argmax(Y, axis=1)]
+        keep = (Y.max(axis=1) <= 0.0) & (prior >= 0)
+        labels[keep] = prior[keep]
+        return labels
 
     def _gamma(self, A: np.ndarray, floor: float) -> float:
         """gamma = gamma_scale mean(A) (eq. 8's default), floored and capped."""
@@ -539,6 +570,22 @@ class AvpedSegmenter:
         np.fill_diagonal(D, 0.0)
         return D
 
+    def _reused_label(self, labels: np.ndarray, members: np.ndarray, parent: int) -> int:
+        """Label of a segment cut off ``parent``: the label most of its points had at the last
+        call when that was another one (spreading had drawn them away from it; the part keeps its
+        label), else a fresh one.
+        """
+        before = self._labels[members]
+        before = before[before >= 0]
+        if before.size:
+            values, counts = np.unique(before, return_counts=True)
+            best = int(values[np.argmax(counts)])
+            if counts.max() * 2 > members.size and best != parent:
+                return best
+        new = self._next_label = max(self._next_label, int(labels.max()) + 1)
+        self._next_label += 1
+        return new
+
     def _split(self, labels: np.ndarray, Z: np.ndarray, A: np.ndarray, floor: float) -> np.ndarray:
         """New segments by normalised cuts of each label's sub-graph (cost below tau)."""
         cfg = self.config
@@ -552,12 +599,12 @@ class AvpedSegmenter:
             Ag = A[np.ix_(idx, idx)]
             gamma = self._gamma(Ag, floor)
             Wg = self._similarity(Z[idx], Ag, gamma)
-            side, cost = _normalised_cut(Wg, cfg.seed)
+            side, cost = _normalised_cut(Wg, cfg.seed, cfg.cut_search,
+                                         cfg.min_segment_points)
             small = side if side.sum() <= (~side).sum() else ~side
             if cost >= cfg.tau or small.sum() < cfg.min_segment_points:
                 continue
-            new = self._next_label = max(self._next_label, int(labels.max()) + 1)
-            self._next_label += 1
+            new = self._reused_label(labels, idx[small], g)
             labels[idx[small]] = new
             n_segments += 1
             queue += [g, new]
