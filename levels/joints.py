@@ -28,17 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from omip_py.levels.joints_tree import kinematic_tree
-from omip_py.models import se3
-from omip_py.models.joint_filters import (
-    FilterSettings,
-    JointFilter,
-    Measurement,
-    PrismaticFilter,
-    RevoluteFilter,
-    make_filters,
-)
-from omip_py.models.joint_models import nearest_point_on_line
 
 from omip_py.config import JointsConfig
 from omip_py.errors import InputError
@@ -50,6 +39,17 @@ from omip_py.estimator import (
     JointSet,
     JointState,
 )
+from omip_py.levels.joints_tree import kinematic_tree
+from omip_py.models import se3
+from omip_py.models.joint_filters import (
+    FilterSettings,
+    JointFilter,
+    Measurement,
+    PrismaticFilter,
+    RevoluteFilter,
+    make_filters,
+)
+from omip_py.models.joint_models import nearest_point_on_line
 
 __all__ = [
     "JointLevel",
@@ -79,6 +79,9 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         outlier_prob=config.outlier_prob,
         outlier_scale=config.outlier_scale,
         reinit_rejections=config.reinit_rejections,
+        jump_prob=config.jump_prob,
+        jump_lin=config.jump_lin_m,
+        jump_ang=np.deg2rad(config.jump_ang_deg),
     )
 
 
@@ -229,12 +232,14 @@ class JointLevel:
         born: list[str] = []
         for name in ("rigid", "disconnected", "prismatic", "revolute"):
             f = pair.filters[name]
-            was_initialized = f.initialized
+            was_initialized, restarts = f.initialized, f.n_restarts
             f.predict(dt)
             ll = f.correct(m, pair.history)
             lls[name] = lls["rigid"] if ll is None else ll
-            if f.initialized and not was_initialized:
-                born.append(name)
+            if f.initialized and f.n_restarts > restarts:
+                born.append((name, self.config.restart_margin_nats))
+            elif f.initialized and not was_initialized:
+                born.append((name, 0.0))
             if name in pair.ranges and f.initialized:
                 rng = pair.ranges[name]
                 rng[0], rng[1] = min(rng[0], f.value), max(rng[1], f.value)
@@ -242,12 +247,13 @@ class JointLevel:
             penalty = self.config.occam_nats * _N_PARAMS[name]
             pair.scores[name] = lam * pair.scores[name] + ll - penalty
             pair.history_scores[name] += ll - penalty
-        for name in born:
+        for name, margin in born:
             # Until its motion is identifiable a joint cannot predict it, and only the free
             # motion describes it; the joint starts from that evidence and must then beat the
-            # free motion by predicting better.
+            # free motion by predicting better. A restarted joint (it had lost track) starts
+            # further below, so that a free motion does not flicker through joints.
             for scores in (pair.scores, pair.history_scores):
-                scores[name] = max(scores[name], scores["disconnected"])
+                scores[name] = max(scores[name], scores["disconnected"] - margin)
         for scores in (pair.scores, pair.history_scores):
             top = max(scores.values())
             for name in scores:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+
 from omip_py.models import se3
 from omip_py.models.joint_models import (
     DISCONNECTED,
@@ -82,6 +83,9 @@ class FilterSettings:
         outlier_prob: weight of the wide (outlier) component of the likelihood.
         outlier_scale: std ratio of the wide component to the predictive density.
         reinit_rejections: consecutive outliers after which a joint filter is re-initialised.
+        jump_prob: weight of the jump component of the likelihood (a sudden change of the joint
+            value, or of the free motion's pose, between sparse or jerky samples).
+        jump_lin: std of a translation jump (m); jump_ang: of a rotation jump (rad).
     """
 
     kind: str = "pose"
@@ -97,6 +101,9 @@ class FilterSettings:
     outlier_prob: float = 0.03
     outlier_scale: float = 10.0
     reinit_rejections: int = 6
+    jump_prob: float = 0.02
+    jump_lin: float = 0.2
+    jump_ang: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -122,28 +129,49 @@ class Measurement:
         return self.T[:3, 3]
 
 
+def _log_gauss(y: np.ndarray, S: np.ndarray) -> float:
+    L = np.linalg.cholesky(S)
+    z = np.linalg.solve(L, y)
+    return -0.5 * float(z @ z) - float(np.sum(np.log(np.diag(L)))) - 0.5 * y.shape[0] * _LOG_2PI
+
+
 def robust_log_likelihood(
-    y: np.ndarray, S: np.ndarray, outlier_prob: float, outlier_scale: float
-) -> tuple[float, float]:
-    """Log density of an innovation under the heavy-tailed predictive density, and P(outlier).
+    y: np.ndarray,
+    S: np.ndarray,
+    outlier_prob: float,
+    outlier_scale: float,
+    S_jump: np.ndarray | None = None,
+    jump_prob: float = 0.0,
+) -> tuple[float, str]:
+    """Log density of an innovation under the heavy-tailed predictive density.
+
+    A mixture of the predictive Gaussian ``N(0, S)``, a jump along the model's own degrees of
+    freedom ``N(0, S_jump)`` (sparse or jerky samples; weight ``jump_prob``) and a wide outlier
+    component ``N(0, outlier_scale^2 S)`` (weight ``outlier_prob``).
 
     Args:
         y: innovation (d,); S: its covariance (d, d).
-        outlier_prob: weight of the wide component; outlier_scale: its std ratio.
+        outlier_prob, outlier_scale: the outlier component.
+        S_jump: covariance (d, d) of the jump component, or None for none.
+        jump_prob: its weight.
 
     Returns:
-        (log likelihood, posterior probability that y comes from the wide component).
+        (log likelihood, the most responsible component: "inlier", "jump" or "outlier").
     """
     d = y.shape[0]
-    L = np.linalg.cholesky(S)
-    z = np.linalg.solve(L, y)
-    maha = float(z @ z)
-    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
     k2 = outlier_scale**2
-    l_in = np.log1p(-outlier_prob) - 0.5 * (maha + logdet + d * _LOG_2PI)
-    l_out = np.log(outlier_prob) - 0.5 * (maha / k2 + logdet + d * np.log(k2) + d * _LOG_2PI)
-    ll = float(np.logaddexp(l_in, l_out))
-    return ll, float(np.exp(l_out - ll))
+    l_in = _log_gauss(y, S)
+    # The outlier component is S scaled: its density follows from the inlier one.
+    maha = -2.0 * (l_in + 0.5 * d * _LOG_2PI) - float(np.linalg.slogdet(S)[1])
+    l_out = l_in + 0.5 * maha * (1.0 - 1.0 / k2) - 0.5 * d * np.log(k2)
+    parts = {"outlier": np.log(outlier_prob) + l_out}
+    w_in = 1.0 - outlier_prob
+    if S_jump is not None and jump_prob > 0:
+        parts["jump"] = np.log(jump_prob) + _log_gauss(y, S_jump)
+        w_in -= jump_prob
+    parts["inlier"] = np.log(w_in) + l_in
+    ll = float(np.logaddexp.reduce(list(parts.values())))
+    return ll, max(parts, key=parts.get)
 
 
 def _position_noise(R: np.ndarray) -> float:
@@ -176,6 +204,7 @@ class JointFilter:
         initialized: False until the first significant motion (joint filters only); an
             uninitialised joint filter is the rigid model and ``correct`` returns None.
         n_rejected: consecutive measurements rejected as outliers.
+        n_restarts: restarts after runs of rejected measurements.
         T_ref: the filter's estimate of the reference relative pose (4, 4).
         ekf: the filterpy ExtendedKalmanFilter (None before initialisation).
     """
@@ -197,6 +226,7 @@ class JointFilter:
         self.T_ref = self.T_ref0.copy()
         self.initialized = False
         self.n_rejected = 0
+        self.n_restarts = 0
         self.ekf: ExtendedKalmanFilter | None = None
 
     @property
@@ -248,10 +278,20 @@ class JointFilter:
         assert self.ekf is not None
         y, H = self._residual(m)
         S = H @ self.ekf.P @ H.T + m.R
-        ll, p_out = robust_log_likelihood(
-            y, S, self.settings.outlier_prob, self.settings.outlier_scale
+        J = self._jump_covariance()
+        S_jump = None if J is None else S + H @ J @ H.T
+        ll, component = robust_log_likelihood(
+            y,
+            S,
+            self.settings.outlier_prob,
+            self.settings.outlier_scale,
+            S_jump,
+            self.settings.jump_prob,
         )
-        if p_out < 0.5:
+        if component != "outlier":
+            if component == "jump":
+                assert J is not None
+                self.ekf.P = self.ekf.P + J
             self.n_rejected = 0
             zeros = np.zeros_like(y)
             self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=m.R)
@@ -265,6 +305,17 @@ class JointFilter:
         return ll
 
     # -- hooks -----------------------------------------------------------------------------
+    def _jump_covariance(self) -> np.ndarray | None:
+        """State covariance (n, n) of a sudden jump along the model's freedom (None: no jumps)."""
+        return None
+
+    def _value_jump(self, index: int, std: float) -> np.ndarray:
+        assert self.ekf is not None
+        J = np.zeros_like(self.ekf.P)
+        J[index, index] = std**2
+        J[index + 1, index + 1] = (std / 0.1) ** 2  # the rate after a jump is unknown too
+        return J
+
     def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         return np.eye(self.n_model), np.zeros((self.n_model, self.n_model))
 
@@ -276,6 +327,7 @@ class JointFilter:
 
     def _restart(self, m: Measurement, history: list[Measurement]) -> None:
         self.initialized = False
+        self.n_restarts += 1
         self._try_initialize(m, history)
 
     def _model_twist(self) -> tuple[np.ndarray, np.ndarray]:
@@ -375,7 +427,8 @@ class PrismaticFilter(JointFilter):
         self._fit_travel = 0.0
 
     def _try_initialize(self, m: Measurement, history: list[Measurement]) -> None:
-        if self._travel(m) < self._init_travel(m):
+        # Two measurements in a row beyond the threshold: a lone outlier starts nothing.
+        if len(history) < 2 or min(self._travel(h) for h in history[-2:]) < self._init_travel(m):
             return
         pts = np.vstack([np.zeros(3), np.array([h.x for h in history]) - self.T_ref0[:3, 3]])
         a, _, _ = fit_line(pts)
@@ -419,6 +472,9 @@ class PrismaticFilter(JointFilter):
         self.B = transport_basis(self.B, self.axis, a_new)
         self.axis = a_new
         x[:2] = 0.0
+
+    def _jump_covariance(self) -> np.ndarray | None:
+        return self._value_jump(2, self.settings.jump_lin)
 
     @property
     def value(self) -> float:
@@ -470,7 +526,8 @@ class RevoluteFilter(JointFilter):
         xi = se3.log(m.D)
         theta = float(np.linalg.norm(xi[:3]))
         sr, sp = self._d_rot_noise(m), self._d_pos_noise(m)
-        if theta < max(self.settings.min_init_angle, self.settings.init_sigmas * sr):
+        threshold = max(self.settings.min_init_angle, self.settings.init_sigmas * sr)
+        if len(history) < 2 or min(theta, se3.rotation_angle(history[-2].D)) < threshold:
             return
         a = xi[:3] / theta
         p = np.cross(a, xi[3:]) / theta
@@ -486,7 +543,7 @@ class RevoluteFilter(JointFilter):
 
     def _initialize_from_positions(self, m: Measurement, history: list[Measurement]) -> None:
         travel = self._travel(m)
-        if travel < self._init_travel(m) or len(history) < 3:
+        if len(history) < 3 or min(travel, self._travel(history[-2])) < self._init_travel(m):
             return
         x0 = self.T_ref0[:3, 3]
         pts = np.vstack([x0, np.array([h.x for h in history])])
@@ -557,6 +614,9 @@ class RevoluteFilter(JointFilter):
     def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
         if not self.pose and self._travel(m) > 2.0 * self._fit_travel:
             self._initialize_from_positions(m, history)
+
+    def _jump_covariance(self) -> np.ndarray | None:
+        return self._value_jump(4, self.settings.jump_ang)
 
     @property
     def value(self) -> float:

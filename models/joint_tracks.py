@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
+
 from omip_py.models import se3
 
 __all__ = ["GeneratedTrack", "generate_track", "poses_to_track", "TRACK_KINDS"]

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
+
 from omip_py.models import se3
 from omip_py.models.joint_models import nearest_point_on_line, tangent_basis
 

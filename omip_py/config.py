@@ -126,6 +126,18 @@ class JointsConfig:
     """... and, for a revolute filter on relative poses, above this rotation (deg)."""
     reinit_rejections: int = 6
     """A joint filter that rejects this many measurements in a row as outliers restarts."""
+    restart_margin_nats: float = 8.0
+    """A joint filter restarted after a run of rejections resumes this far below the free motion's
+    score (a newly started one resumes level with it: until its motion was identifiable only the
+    free motion could describe it)."""
+    jump_prob: float = 0.02
+    """Weight of the jump component of the likelihood: a sudden change of a joint value (or of the
+    free motion's pose) between sparse or jerky samples, predicted along the model's own freedom,
+    so a joint explains a jump along its axis far better than a free motion does."""
+    jump_lin_m: float = 0.2
+    """Std of a translation jump (m)."""
+    jump_ang_deg: float = 30.0
+    """Std of a rotation jump (deg)."""
     min_travel_m: float = 0.015
     """Prismatic may beat rigid only once its observed travel range exceeds this (m) and
     ``eligible_sigmas`` position sigmas: tiny motions keep a pair rigid."""
