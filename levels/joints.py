@@ -49,7 +49,7 @@ from omip_py.models.joint_filters import (
     RevoluteFilter,
     make_filters,
 )
-from omip_py.models.joint_models import nearest_point_on_line
+from omip_py.models.joint_models import cross, nearest_point_on_line
 
 __all__ = [
     "JointLevel",
@@ -95,10 +95,8 @@ class _Pair:
     cov_ref: np.ndarray  # its covariance (6, 6), frame c
     ref_is_measured: bool  # the reference is one of the measurements (pose tracks)
     filters: dict[str, JointFilter]
-    scores: dict[str, float] = field(default_factory=lambda: dict.fromkeys(JOINT_TYPES, 0.0))
-    history_scores: dict[str, float] = field(
-        default_factory=lambda: dict.fromkeys(JOINT_TYPES, 0.0)
-    )
+    scores: dict[str, float] = field(default_factory=dict)
+    history_scores: dict[str, float] = field(default_factory=dict)
     history: list[Measurement] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)  # T_p_c(t) (4, 4) per measurement
     pose_covs: list[np.ndarray] = field(default_factory=list)  # (6, 6) per measurement
@@ -188,6 +186,8 @@ class JointLevel:
         measured = meas_p or meas_c
         if measured:
             cov_ref = cov_ref + self._floor(6)
+        prior = dict.fromkeys(JOINT_TYPES, 0.0)
+        prior["disconnected"] = -self.config.disconnected_prior_nats
         return _Pair(
             parent=p.id,
             child=c.id,
@@ -195,6 +195,8 @@ class JointLevel:
             cov_ref=cov_ref,
             ref_is_measured=measured,
             filters=make_filters(self._settings, T_ref, cov_ref),
+            scores=dict(prior),
+            history_scores=dict(prior),
         )
 
     def _floor(self, dim: int) -> np.ndarray:
@@ -237,9 +239,9 @@ class JointLevel:
             ll = f.correct(m, pair.history)
             lls[name] = lls["rigid"] if ll is None else ll
             if f.initialized and f.n_restarts > restarts:
-                born.append((name, self.config.restart_margin_nats))
+                born.append((name, True))
             elif f.initialized and not was_initialized:
-                born.append((name, 0.0))
+                born.append((name, False))
             if name in pair.ranges and f.initialized:
                 rng = pair.ranges[name]
                 rng[0], rng[1] = min(rng[0], f.value), max(rng[1], f.value)
@@ -247,13 +249,18 @@ class JointLevel:
             penalty = self.config.occam_nats * _N_PARAMS[name]
             pair.scores[name] = lam * pair.scores[name] + ll - penalty
             pair.history_scores[name] += ll - penalty
-        for name, margin in born:
-            # Until its motion is identifiable a joint cannot predict it, and only the free
-            # motion describes it; the joint starts from that evidence and must then beat the
-            # free motion by predicting better. A restarted joint (it had lost track) starts
-            # further below, so that a free motion does not flicker through joints.
+        for name, restarted in born:
+            # Until its motion is identifiable a joint cannot be tested against the data: the
+            # motion so far was within what it could not tell from rest, and the models that
+            # could describe it carry the evidence. A new joint starts level with the best of
+            # them and must then win by predicting better. A restarted joint (it had lost track)
+            # starts below the free motion, so that a free motion does not flicker through joints.
             for scores in (pair.scores, pair.history_scores):
-                scores[name] = max(scores[name], scores["disconnected"] - margin)
+                if restarted:
+                    start = scores["disconnected"] - self.config.restart_margin_nats
+                else:
+                    start = max(v for n, v in scores.items() if n != name)
+                scores[name] = max(scores[name], start)
         for scores in (pair.scores, pair.history_scores):
             top = max(scores.values())
             for name in scores:
@@ -422,7 +429,7 @@ class JointLevel:
             if isinstance(f, PrismaticFilter):
                 g = np.concatenate([np.zeros(3), f.axis])
             elif isinstance(f, RevoluteFilter):
-                g = np.concatenate([f.axis, np.cross(f.point, f.axis)])
+                g = np.concatenate([f.axis, cross(f.point, f.axis)])
             step = f.rate * dt
             T_p_c = se3.exp(g * step) @ T_p_c
             assert f.ekf is not None
@@ -532,7 +539,7 @@ def _value_of(f: JointFilter, m: Measurement) -> float:
     u1 = m.x - p
     u0 = u0 - np.dot(u0, a) * a
     u1 = u1 - np.dot(u1, a) * a
-    return float(np.arctan2(np.dot(np.cross(u0, u1), a), np.dot(u0, u1)))
+    return float(np.arctan2(np.dot(cross(u0, u1), a), np.dot(u0, u1)))
 
 
 # -------------------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ from omip_py.models.joint_models import (
     REVOLUTE,
     RIGID,
     JointGeometry,
+    cross,
     fit_circle,
     fit_line,
     nearest_point_on_line,
@@ -95,7 +96,7 @@ class FilterSettings:
     point_walk: float = 0.0005
     free_lin_speed: float = 0.3
     free_ang_speed: float = 1.0
-    init_sigmas: float = 4.0
+    init_sigmas: float = 3.0
     min_init_travel: float = 0.01
     min_init_angle: float = 0.05
     outlier_prob: float = 0.03
@@ -129,10 +130,13 @@ class Measurement:
         return self.T[:3, 3]
 
 
-def _log_gauss(y: np.ndarray, S: np.ndarray) -> float:
+def _log_gauss(y: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
+    """(log N(y; 0, S), squared Mahalanobis distance, log det S)."""
     L = np.linalg.cholesky(S)
     z = np.linalg.solve(L, y)
-    return -0.5 * float(z @ z) - float(np.sum(np.log(np.diag(L)))) - 0.5 * y.shape[0] * _LOG_2PI
+    maha = float(z @ z)
+    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    return -0.5 * (maha + logdet + y.shape[0] * _LOG_2PI), maha, logdet
 
 
 def robust_log_likelihood(
@@ -160,17 +164,17 @@ def robust_log_likelihood(
     """
     d = y.shape[0]
     k2 = outlier_scale**2
-    l_in = _log_gauss(y, S)
-    # The outlier component is S scaled: its density follows from the inlier one.
-    maha = -2.0 * (l_in + 0.5 * d * _LOG_2PI) - float(np.linalg.slogdet(S)[1])
-    l_out = l_in + 0.5 * maha * (1.0 - 1.0 / k2) - 0.5 * d * np.log(k2)
+    l_in, maha, logdet = _log_gauss(y, S)
+    # The outlier component is S scaled: its density follows from the inlier one's terms.
+    l_out = -0.5 * (maha / k2 + logdet + d * np.log(k2) + d * _LOG_2PI)
     parts = {"outlier": np.log(outlier_prob) + l_out}
     w_in = 1.0 - outlier_prob
     if S_jump is not None and jump_prob > 0:
-        parts["jump"] = np.log(jump_prob) + _log_gauss(y, S_jump)
+        parts["jump"] = np.log(jump_prob) + _log_gauss(y, S_jump)[0]
         w_in -= jump_prob
     parts["inlier"] = np.log(w_in) + l_in
-    ll = float(np.logaddexp.reduce(list(parts.values())))
+    top = max(parts.values())
+    ll = top + float(np.log(sum(np.exp(v - top) for v in parts.values())))
     return ll, max(parts, key=parts.get)
 
 
@@ -523,22 +527,36 @@ class RevoluteFilter(JointFilter):
             self._initialize_from_positions(m, history)
 
     def _initialize_from_pose(self, m: Measurement, history: list[Measurement]) -> None:
-        xi = se3.log(m.D)
-        theta = float(np.linalg.norm(xi[:3]))
         sr, sp = self._d_rot_noise(m), self._d_pos_noise(m)
         threshold = max(self.settings.min_init_angle, self.settings.init_sigmas * sr)
-        if len(history) < 2 or min(theta, se3.rotation_angle(history[-2].D)) < threshold:
+        if len(history) < 2 or min(se3.rotation_angle(h.D) for h in history[-2:]) < threshold:
             return
-        a = xi[:3] / theta
-        p = np.cross(a, xi[3:]) / theta
+        # Every recent rotated measurement shares the axis: average them, weighted by angle,
+        # rather than trusting the one that crossed the threshold.
+        recent = np.array([se3.log(h.D) for h in history[-30:]])
+        recent = recent[np.linalg.norm(recent[:, :3], axis=1) > 2.0 * sr]
+        # Outliers must not steer the average: keep the measurements whose rotation agrees
+        # with the median of the last few.
+        ref = np.median(recent[-5:, :3], axis=0)
+        a = ref / np.linalg.norm(ref)
+        th = recent[:, :3] @ a
+        off = np.linalg.norm(recent[:, :3] - th[:, None] * a, axis=1)
+        keep = (off < 3.0 * sr) & (th > 0) & (th < float(np.linalg.norm(ref)) + 3.0 * sr)
+        W = recent[keep] if keep.sum() >= 2 else recent[-2:]
+        a = W[:, :3].sum(axis=0)
+        a /= np.linalg.norm(a)
+        thetas = W[:, :3] @ a
+        # v = theta (p x a) = -theta hat(a) p, stacked over the measurements.
+        A = np.vstack([-t * se3.hat3(a) for t in thetas])
+        p, *_ = np.linalg.lstsq(A, W[:, 3:].reshape(-1), rcond=None)
         p = nearest_point_on_line(p, a, self.T_ref0[:3, 3])
+        theta = float(thetas[-1])
         dt = _frame_dt(history)
-        rate = 0.0
-        if len(history) >= 2:
-            rate = (theta - float(np.dot(se3.log(history[-2].D)[:3], a))) / dt
+        rate = float(thetas[-1] - thetas[-2]) / dt if len(thetas) >= 2 else 0.0
         lever = float(np.linalg.norm(self.T_ref0[:3, 3] - p))
-        ang_std = min(1.0, 2.0 * sr / theta)
-        pt_std = min(2.0, 2.0 * (sp + lever * sr) / theta)
+        spread = float(np.sqrt(np.sum(thetas**2)))
+        ang_std = min(1.0, 2.0 * sr / spread)
+        pt_std = min(2.0, 2.0 * (sp + lever * sr) / spread)
         self._start(a, p, theta, rate, ang_std, pt_std, sr, dt)
 
     def _initialize_from_positions(self, m: Measurement, history: list[Measurement]) -> None:

@@ -34,6 +34,7 @@ __all__ = [
     "PRISMATIC",
     "REVOLUTE",
     "DISCONNECTED",
+    "cross",
     "tangent_basis",
     "transport_basis",
     "perturb_axis",
@@ -71,19 +72,26 @@ REVOLUTE = JointGeometry("revolute", 4, 1)
 DISCONNECTED = JointGeometry("disconnected", 0, 6)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (numpy's general ``cross`` is slow for one pair)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def tangent_basis(a: np.ndarray) -> np.ndarray:
     """An orthonormal basis (3, 2) of the plane orthogonal to the unit vector ``a`` (3,)."""
     a = np.asarray(a, dtype=float)
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(a, helper)
+    b1 = cross(a, helper)
     b1 /= np.linalg.norm(b1)
-    b2 = np.cross(a, b1)
+    b2 = cross(a, b1)
     return np.stack([b1, b2], axis=1)
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation (3, 3) taking the unit vector a to the unit vector b."""
-    v = np.cross(a, b)
+    v = cross(a, b)
     s = np.linalg.norm(v)
     c = float(np.dot(a, b))
     if s < 1e-12:
@@ -125,7 +133,7 @@ def prismatic_twist_jacobian(a: np.ndarray, B: np.ndarray, q: float) -> np.ndarr
 
 def revolute_twist(a: np.ndarray, p: np.ndarray, theta: float) -> np.ndarray:
     """Twist (6,) of a rotation by theta about the unit axis a through the point p."""
-    return theta * np.concatenate([a, np.cross(p, a)])
+    return theta * np.concatenate([a, cross(p, a)])
 
 
 def revolute_twist_jacobian(
@@ -140,7 +148,7 @@ def revolute_twist_jacobian(
     J[3:, :2] = theta * (se3.hat3(p) @ B)
     J[3:, 2:4] = -theta * (se3.hat3(a) @ B)
     J[:3, 4] = a
-    J[3:, 4] = np.cross(p, a)
+    J[3:, 4] = cross(p, a)
     return J
 
 
@@ -192,49 +200,84 @@ def position_residual(
     return y, np.hstack([R @ G @ se3.right_jacobian(xi) @ Xi, R])
 
 
+def _trimmed(points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
+    """The points whose residual is within 3 robust sigmas (all when that leaves too few)."""
+    scale = 1.4826 * float(np.median(residuals)) + 1e-9
+    keep = residuals < 3.0 * scale
+    return points[keep] if keep.sum() >= max(3, len(points) // 2) else points
+
+
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares line through points (N, 3).
+    """Least-squares line through points (N, 3), refitted once without outlying points.
 
     Returns:
         (unit direction (3,) pointing from the first point towards the last, centroid (3,),
-        RMS distance of the points from the line in metres).
+        RMS distance of the kept points from the line in metres).
     """
-    c = points.mean(axis=0)
-    _, s, Vt = np.linalg.svd(points - c, full_matrices=False)
-    a = Vt[0]
+    _, _, d = _line(points)
+    a, c, d_kept = _line(_trimmed(points, d))
     if np.dot(points[-1] - points[0], a) < 0:
         a = -a
-    rms = float(np.sqrt(np.sum(s[1:] ** 2) / len(points)))
-    return a, c, rms
+    return a, c, float(np.sqrt(np.mean(d_kept**2)))
+
+
+def _line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = points.mean(axis=0)
+    _, _, Vt = np.linalg.svd(points - c, full_matrices=False)
+    a = Vt[0]
+    return a, c, _line_distances(points, a, c)
+
+
+def _line_distances(points: np.ndarray, a: np.ndarray, c: np.ndarray) -> np.ndarray:
+    X = points - c
+    return np.linalg.norm(X - np.outer(X @ a, a), axis=1)
 
 
 def fit_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
-    """Least-squares circle arc through points (N, 3), N >= 3 (plane by SVD, then a Kasa fit).
+    """Least-squares circle arc through points (N, 3), N >= 3, refitted once without outliers.
+
+    The plane comes from an SVD, the circle in it from a Kasa fit.
 
     Returns:
         (unit normal (3,) oriented so that the arc turns positively about it from the first
-        point to the last, centre (3,), radius (m), angles (N,) of the points about the normal
-        measured from the first point, unwrapped, and the RMS distance of the points from the
-        circle (m)).
+        point to the last, centre (3,), radius (m), angles (N,) of all the points about the
+        normal measured from the first point, unwrapped, and the RMS distance of the kept points
+        from the circle (m)).
     """
+    fit = _circle(points, points)
+    d = _circle_distances(points, *fit)
+    kept = _trimmed(points, d)
+    fit = _circle(kept, points)
+    n, centre, r, ang = fit
+    dk = _circle_distances(kept, n, centre, r, None)
+    return n, centre, r, ang, float(np.sqrt(np.mean(dk**2)))
+
+
+def _circle(points: np.ndarray, all_points: np.ndarray):
     m = points.mean(axis=0)
     X = points - m
     _, _, Vt = np.linalg.svd(X, full_matrices=False)
     e1, e2 = Vt[0], Vt[1]
-    n = np.cross(e1, e2)  # right-handed, so angles in (e1, e2) turn positively about n
+    n = cross(e1, e2)  # right-handed, so angles in (e1, e2) turn positively about n
     u, v = X @ e1, X @ e2
     A = np.stack([2.0 * u, 2.0 * v, np.ones_like(u)], axis=1)
     sol, *_ = np.linalg.lstsq(A, u**2 + v**2, rcond=None)
     cu, cv, k = sol
     r = float(np.sqrt(max(k + cu**2 + cv**2, 1e-12)))
     centre = m + cu * e1 + cv * e2
-    ang = np.unwrap(np.arctan2(v - cv, u - cu))
+    Y = all_points - m
+    ang = np.unwrap(np.arctan2(Y @ e2 - cv, Y @ e1 - cu))
     ang = ang - ang[0]
     if ang[-1] < 0:
         n, ang = -n, -ang
-    d = np.hypot(u - cu, v - cv) - r
-    rms = float(np.sqrt(np.mean(d**2 + (X @ n) ** 2)))
-    return n, centre, r, ang, rms
+    return n, centre, r, ang
+
+
+def _circle_distances(points, n, centre, r, _ang) -> np.ndarray:
+    X = points - centre
+    h = X @ n
+    radial = np.linalg.norm(X - np.outer(h, n), axis=1)
+    return np.sqrt((radial - r) ** 2 + h**2)
 
 
 def nearest_point_on_line(p: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -15,7 +15,16 @@ import numpy as np
 
 from omip_py.models import se3
 
-__all__ = ["GeneratedTrack", "generate_track", "poses_to_track", "TRACK_KINDS"]
+__all__ = [
+    "GeneratedTrack",
+    "generate_track",
+    "poses_to_track",
+    "motion_extent",
+    "significant_frame",
+    "axis_error_deg",
+    "line_distance",
+    "TRACK_KINDS",
+]
 
 TRACK_KINDS = ("prismatic", "revolute_vertical", "revolute_horizontal", "rigid", "free")
 
@@ -119,8 +128,9 @@ def generate_track(
             truth[k] = T
             if k >= onset:
                 s = (k - onset) * dt
+                # The twist turns within a fraction of a second: no single joint explains it.
                 w = np.concatenate(
-                    [0.8 * np.sin(1.5 * s + phase[:3]), 0.25 * np.sin(2.0 * s + phase[3:])]
+                    [1.0 * np.sin(4.0 * s + phase[:3]), 0.3 * np.sin(5.0 * s + phase[3:])]
                 )
                 T = T @ se3.exp(w * dt)
     elif kind != "rigid":
@@ -169,3 +179,32 @@ def poses_to_track(poses: np.ndarray, positions_only: bool = False) -> np.ndarra
         q = gtsam.Rot3(T[:3, :3]).toQuaternion()
         quats.append([q.x(), q.y(), q.z(), q.w()])
     return np.hstack([t, np.array(quats)])
+
+
+def motion_extent(true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far each pose has moved from the first: (origin travel (N,) m, rotation (N,) rad)."""
+    T0 = true_poses[0]
+    travel = np.linalg.norm(true_poses[:, :3, 3] - T0[:3, 3], axis=1)
+    rot = np.array([se3.rotation_angle(se3.inverse(T0) @ T) for T in true_poses])
+    return travel, rot
+
+
+def significant_frame(
+    true_poses: np.ndarray, travel_m: float = 0.05, angle_rad: float = np.deg2rad(10.0)
+) -> int | None:
+    """First index from which the motion has exceeded ``travel_m`` or ``angle_rad``, or None."""
+    travel, rot = motion_extent(true_poses)
+    hit = np.nonzero((travel > travel_m) | (rot > angle_rad))[0]
+    return int(hit[0]) if hit.size else None
+
+
+def axis_error_deg(axis: np.ndarray, truth: np.ndarray) -> float:
+    """Angle (deg) between an estimated and a true axis, ignoring their orientation."""
+    c = abs(float(np.dot(axis, truth)) / (np.linalg.norm(axis) * np.linalg.norm(truth)))
+    return float(np.rad2deg(np.arccos(min(c, 1.0))))
+
+
+def line_distance(point: np.ndarray, axis_point: np.ndarray, axis: np.ndarray) -> float:
+    """Distance (m) of a point from the line through ``axis_point`` along the unit ``axis``."""
+    d = point - axis_point
+    return float(np.linalg.norm(d - np.dot(d, axis) * axis))

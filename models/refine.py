@@ -27,7 +27,7 @@ import gtsam
 import numpy as np
 
 from omip_py.models import se3
-from omip_py.models.joint_models import nearest_point_on_line, tangent_basis
+from omip_py.models.joint_models import cross, nearest_point_on_line, tangent_basis
 
 __all__ = ["RefineResult", "refine_joint"]
 
@@ -76,10 +76,10 @@ def _twist(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Twist (6,) and its Jacobians w.r.t. the axis (6, 3), point (6, 3) and value (6,)."""
     if joint_type == "revolute":
-        xi = q * np.concatenate([a, np.cross(p, a)])
+        xi = q * np.concatenate([a, cross(p, a)])
         d_a = q * np.vstack([np.eye(3), se3.hat3(p)])
         d_p = q * np.vstack([np.zeros((3, 3)), -se3.hat3(a)])
-        d_q = np.concatenate([a, np.cross(p, a)])
+        d_q = np.concatenate([a, cross(p, a)])
     else:
         xi = np.concatenate([np.zeros(3), q * a])
         d_a = np.vstack([np.zeros((3, 3)), q * np.eye(3)])

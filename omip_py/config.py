@@ -98,6 +98,9 @@ class JointsConfig:
     memory_frames: float = 60.0
     """Bounded memory of model selection: scores decay by ``1 - 1/memory_frames`` per frame, so a
     pair can change its mind. The kinematic tree uses the undecayed whole-history scores."""
+    disconnected_prior_nats: float = 3.0
+    """Prior log odds of a connected pair against a disconnected one when a pair is first seen
+    (a pair at rest is rigid until its motion says otherwise); it fades with the memory."""
     occam_nats: float = 0.05
     """Occam penalty per static joint parameter per frame (nats); prismatic has 2, revolute 4."""
     outlier_prob: float = 0.03
@@ -118,15 +121,15 @@ class JointsConfig:
     """Prior std of the free motion's initial linear velocity (m/s)."""
     free_ang_speed_rad_s: float = 1.0
     """Prior std of the free motion's initial angular velocity (rad/s)."""
-    init_sigmas: float = 4.0
-    """A joint filter starts at the first motion above this many noise sigmas."""
+    init_sigmas: float = 3.0
+    """A joint filter starts once two measurements in a row move beyond this many noise sigmas."""
     min_init_travel_m: float = 0.01
     """... and above this translation (m)."""
     min_init_angle_deg: float = 3.0
     """... and, for a revolute filter on relative poses, above this rotation (deg)."""
     reinit_rejections: int = 6
     """A joint filter that rejects this many measurements in a row as outliers restarts."""
-    restart_margin_nats: float = 8.0
+    restart_margin_nats: float = 3.0
     """A joint filter restarted after a run of rejections resumes this far below the free motion's
     score (a newly started one resumes level with it: until its motion was identifiable only the
     free motion could describe it)."""

@@ -1,0 +1,210 @@
+"""Level 3 on generated pose tracks: joint types, axes, refinement, changes of mind, prediction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omip_py.config import JointsConfig
+from omip_py.estimator import BodySet, BodyState
+from omip_py.levels.joints import JointLevel, estimate_track
+from omip_py.models import se3
+from omip_py.models.joint_tracks import (
+    axis_error_deg,
+    generate_track,
+    line_distance,
+    poses_to_track,
+    significant_frame,
+)
+
+NOISE = [(0.0, 0.0, 0.0), (1.0, 0.005, 0.0), (1.0, 0.005, 0.03)]
+
+
+def _types(est) -> list[str]:
+    return [js.joints[0].type for js in est.joint_sets]
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute_vertical", "revolute_horizontal", "free"])
+@pytest.mark.parametrize("noise", NOISE, ids=["clean", "1deg5mm", "1deg5mm+3%out"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_six_dof_type_right_once_motion_is_significant(kind, noise, seed):
+    rot, pos, outliers = noise
+    g = generate_track(kind, 100, rot_noise_deg=rot, pos_noise_m=pos, outlier_rate=outliers,
+                       seed=seed)
+    est = estimate_track(poses_to_track(g.poses), g.stamps, refine=False)
+    start = significant_frame(g.true_poses)
+    assert start is not None and start < 60
+    wrong = [k for k, t in enumerate(_types(est)) if k >= start and t != g.joint_type]
+    assert not wrong, f"{kind}: wrong type at frames {wrong} (motion significant from {start})"
+
+
+@pytest.mark.parametrize("noise", NOISE[1:], ids=["1deg5mm", "1deg5mm+3%out"])
+def test_rigid_track_stays_rigid(noise):
+    rot, pos, outliers = noise
+    g = generate_track("rigid", 100, rot_noise_deg=rot, pos_noise_m=pos, outlier_rate=outliers,
+                       seed=3)
+    est = estimate_track(poses_to_track(g.poses), g.stamps, refine=False)
+    assert set(_types(est)) == {"rigid"}
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute_vertical", "revolute_horizontal"])
+def test_refined_axis_under_half_a_degree_and_3mm_at_1deg_5mm(kind):
+    g = generate_track(kind, 100, rot_noise_deg=1.0, pos_noise_m=0.005, seed=4)
+    est = estimate_track(poses_to_track(g.poses), g.stamps)
+    assert est.refined is not None and est.refined.type == g.joint_type
+    assert axis_error_deg(est.refined.axis, g.axis) < 0.5
+    assert axis_error_deg(est.online.axis, g.axis) < 2.0
+    assert est.refined.value == pytest.approx(g.values[-1], abs=0.01)
+    if kind.startswith("revolute"):
+        assert line_distance(est.refined.point, g.point, g.axis) < 0.003
+        assert line_distance(est.online.point, g.point, g.axis) < 0.01
+
+
+def test_refinement_resists_outliers():
+    g = generate_track("revolute_vertical", 100, rot_noise_deg=1.0, pos_noise_m=0.005,
+                       outlier_rate=0.05, seed=5)
+    est = estimate_track(poses_to_track(g.poses), g.stamps)
+    assert est.refined is not None
+    assert axis_error_deg(est.refined.axis, g.axis) < 1.0
+    assert line_distance(est.refined.point, g.point, g.axis) < 0.005
+
+
+@pytest.mark.parametrize("kind", ["revolute_vertical", "revolute_horizontal"])
+def test_positions_only_revolute_once_the_arc_sweeps_15_degrees(kind):
+    g = generate_track(kind, 150, pos_noise_m=0.002, seed=6)
+    est = estimate_track(poses_to_track(g.poses, positions_only=True), g.stamps)
+    start = int(np.argmax(g.values > np.deg2rad(15.0)))
+    wrong = [k for k, t in enumerate(_types(est)) if k >= start and t != "revolute"]
+    assert not wrong, f"wrong type at frames {wrong}; arc past 15 deg from {start}"
+    assert axis_error_deg(est.refined.axis, g.axis) < 1.0
+
+
+def test_positions_only_prismatic():
+    g = generate_track("prismatic", 150, pos_noise_m=0.003, seed=7)
+    est = estimate_track(poses_to_track(g.poses, positions_only=True), g.stamps)
+    assert est.online.type == "prismatic"
+    assert axis_error_deg(est.refined.axis, g.axis) < 1.0
+
+
+def test_tiny_motion_keeps_a_pair_rigid():
+    # 8 mm of travel and 0.8 deg, under 1 deg / 5 mm noise: indistinguishable from rest.
+    g = generate_track("prismatic", 100, extent=0.008, rot_noise_deg=1.0, pos_noise_m=0.005,
+                       seed=8)
+    est = estimate_track(poses_to_track(g.poses), g.stamps, refine=False)
+    assert set(_types(est)) == {"rigid"}
+    g = generate_track("revolute_vertical", 100, extent=np.deg2rad(0.8), rot_noise_deg=1.0,
+                       pos_noise_m=0.005, seed=8)
+    est = estimate_track(poses_to_track(g.poses), g.stamps, refine=False)
+    assert set(_types(est)) == {"rigid"}
+
+
+def test_small_rotation_is_not_called_a_slide():
+    # 6 deg about an axis 0.35 m away: 3.7 cm of travel, nearly straight.
+    g = generate_track("revolute_vertical", 100, extent=np.deg2rad(6.0), rot_noise_deg=0.5,
+                       pos_noise_m=0.003, seed=9)
+    est = estimate_track(poses_to_track(g.poses), g.stamps, refine=False)
+    assert "prismatic" not in _types(est)[-40:]
+    assert est.online.type == "revolute"
+
+
+def _slide_then_rotate(n_slide: int, n_rot: int = 60, seed: int = 10) -> tuple[np.ndarray, int]:
+    """Poses of a part sliding 30 cm, then rotating 60 deg about a vertical axis."""
+    rng = np.random.default_rng(seed)
+    T0 = se3.make_pose(None, np.array([0.1, 0.0, 1.2]))
+    a = np.array([1.0, 0.0, 0.0])
+    poses = []
+    for k in range(n_slide):
+        q = 0.3 * k / (n_slide - 1)
+        poses.append(se3.exp(np.r_[0, 0, 0, q * a]) @ T0)
+    T1 = poses[-1]
+    axis, point = np.array([0.0, 1.0, 0.0]), T1[:3, 3] + np.array([0.0, 0.0, 0.3])
+    g = np.r_[axis, np.cross(point, axis)]
+    for k in range(1, n_rot + 1):
+        poses.append(se3.exp(g * np.deg2rad(60.0) * k / n_rot) @ T1)
+    noisy = [T @ se3.exp(np.r_[rng.normal(0, np.deg2rad(0.5), 3), rng.normal(0, 0.003, 3)])
+             for T in poses]
+    return np.array(noisy), n_slide
+
+
+@pytest.mark.parametrize("n_slide", [60, 240])
+def test_prismatic_pair_changes_its_mind_when_it_starts_rotating(n_slide):
+    poses, onset = _slide_then_rotate(n_slide)
+    est = estimate_track(poses_to_track(poses), refine=False)
+    types = _types(est)
+    assert types[onset - 1] == "prismatic"
+    # Bounded memory: within 15 frames of the rotation's onset (5 deg), whatever the length of
+    # the prismatic past, the pair stops being prismatic for good.
+    assert "prismatic" not in types[onset + 15 :]
+
+
+def _body(i: int, pose: np.ndarray, stamp_twist=None, first: int = 0) -> BodyState:
+    cov = np.diag([np.deg2rad(0.3) ** 2] * 3 + [0.002**2] * 3)
+    return BodyState(
+        id=i, pose=pose, twist=np.zeros(6) if stamp_twist is None else stamp_twist,
+        pose_cov=cov if i else np.zeros((6, 6)), twist_cov=np.eye(6) * 1e-4,
+        feature_ids=np.arange(30), centroid=pose[:3, 3] + np.array([0.0, 0.0, 1.0]),
+        first_frame=first, static=i == 0,
+    )
+
+
+def _scene(n: int = 90, seed: int = 11):
+    """Bodies: 0 static; 1 a drawer sliding along x from frame 10 to 40; 2 a door swinging about
+    a vertical axis from frame 50; 3 a free object moved from frame 20."""
+    rng = np.random.default_rng(seed)
+    door_axis, door_point = np.array([0.0, 1.0, 0.0]), np.array([0.4, 0.0, 0.3])
+    g_door = np.r_[door_axis, np.cross(door_point, door_axis)]
+    frames = []
+    T3 = np.eye(4)
+    for k in range(n):
+        q = 0.25 * np.clip((k - 10) / 30, 0, 1)
+        th = 1.0 * np.clip((k - 50) / 40, 0, 1)
+        if k >= 20:
+            T3 = T3 @ se3.exp(np.r_[0.02 * np.sin(0.1 * k), 0.03, -0.01, 0.004, 0.002 * np.cos(0.2 * k), 0.003])
+        poses = {1: se3.exp(np.r_[0, 0, 0, q, 0, 0]), 2: se3.exp(th * g_door), 3: T3.copy()}
+        bodies = [_body(0, np.eye(4))]
+        for i, T in poses.items():
+            noise = np.r_[rng.normal(0, np.deg2rad(0.3), 3), rng.normal(0, 0.002, 3)]
+            bodies.append(_body(i, T @ se3.exp(noise)))
+        frames.append(BodySet(k, k / 30.0, np.eye(4), tuple(bodies)))
+    return frames, door_axis, door_point
+
+
+def test_tree_and_types_in_a_scene_of_bodies():
+    frames, door_axis, door_point = _scene()
+    level = JointLevel(JointsConfig())
+    for bs in frames:
+        out = level.correct(bs)
+    joints = {(j.parent, j.child): j for j in out.joints}
+    assert len(joints) == 6  # every unordered pair once, the lower id the parent
+    assert joints[(0, 1)].type == "prismatic"
+    assert joints[(0, 2)].type == "revolute"
+    assert joints[(0, 3)].type == "disconnected"
+    # The door hangs on the static body, not on the drawer that stood still while it moved;
+    # the free object is in no tree edge with the static body or the others.
+    assert set(out.tree_edges) == {(0, 1), (0, 2)}
+    assert joints[(0, 2)].in_tree and not joints[(1, 2)].in_tree
+    assert axis_error_deg(joints[(0, 2)].axis, door_axis) < 2.0
+    assert line_distance(joints[(0, 2)].point, door_point, door_axis) < 0.01
+    refined = {(j.parent, j.child): j for j in level.refine().joints}
+    assert axis_error_deg(refined[(0, 2)].axis, door_axis) < 1.0
+    assert level.online_joints().joints == out.joints
+
+
+def test_prediction_follows_the_joint():
+    g = generate_track("revolute_vertical", 80, extent=2.5, rot_noise_deg=0.3, pos_noise_m=0.002,
+                       seed=12)
+    level = JointLevel()
+    ref = _body(0, np.eye(4))
+    err_pred, err_still = [], []
+    for k in range(len(g.poses) - 1):
+        bs = BodySet(k, g.stamps[k], np.eye(4), (ref, _body(1, g.poses[k])))
+        level.correct(bs)
+        pred = level.predict(g.stamps[k + 1])
+        if k > 40:
+            assert 1 in pred.poses and pred.covariances[1].shape == (6, 6)
+            err_pred.append(se3.pose_error(pred.poses[1], g.true_poses[k + 1])[0])
+            err_still.append(se3.pose_error(g.poses[k], g.true_poses[k + 1])[0])
+    # The kinematic prediction beats "no motion" (the part moves up to 2 cm a frame here) and
+    # is within the noise of the pose it starts from (2 mm per axis).
+    assert np.median(err_pred) < 0.4 * np.median(err_still)
+    assert np.median(err_pred) < 0.006
