@@ -28,17 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from omip_py.levels.joints_tree import kinematic_tree
-from omip_py.models import se3
-from omip_py.models.joint_filters import (
-    FilterSettings,
-    JointFilter,
-    Measurement,
-    PrismaticFilter,
-    RevoluteFilter,
-    make_filters,
-)
-from omip_py.models.joint_models import nearest_point_on_line
 
 from omip_py.config import JointsConfig
 from omip_py.errors import InputError
@@ -50,6 +39,17 @@ from omip_py.estimator import (
     JointSet,
     JointState,
 )
+from omip_py.levels.joints_tree import kinematic_tree
+from omip_py.models import se3
+from omip_py.models.joint_filters import (
+    FilterSettings,
+    JointFilter,
+    Measurement,
+    PrismaticFilter,
+    RevoluteFilter,
+    make_filters,
+)
+from omip_py.models.joint_models import cross, nearest_point_on_line
 
 __all__ = [
     "JointLevel",
@@ -79,6 +79,9 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         outlier_prob=config.outlier_prob,
         outlier_scale=config.outlier_scale,
         reinit_rejections=config.reinit_rejections,
+        jump_prob=config.jump_prob,
+        jump_lin=config.jump_lin_m,
+        jump_ang=np.deg2rad(config.jump_ang_deg),
     )
 
 
@@ -92,10 +95,8 @@ class _Pair:
     cov_ref: np.ndarray  # its covariance (6, 6), frame c
     ref_is_measured: bool  # the reference is one of the measurements (pose tracks)
     filters: dict[str, JointFilter]
-    scores: dict[str, float] = field(default_factory=lambda: dict.fromkeys(JOINT_TYPES, 0.0))
-    history_scores: dict[str, float] = field(
-        default_factory=lambda: dict.fromkeys(JOINT_TYPES, 0.0)
-    )
+    scores: dict[str, float] = field(default_factory=dict)
+    history_scores: dict[str, float] = field(default_factory=dict)
     history: list[Measurement] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)  # T_p_c(t) (4, 4) per measurement
     pose_covs: list[np.ndarray] = field(default_factory=list)  # (6, 6) per measurement
@@ -185,6 +186,8 @@ class JointLevel:
         measured = meas_p or meas_c
         if measured:
             cov_ref = cov_ref + self._floor(6)
+        prior = dict.fromkeys(JOINT_TYPES, 0.0)
+        prior["disconnected"] = -self.config.disconnected_prior_nats
         return _Pair(
             parent=p.id,
             child=c.id,
@@ -192,6 +195,8 @@ class JointLevel:
             cov_ref=cov_ref,
             ref_is_measured=measured,
             filters=make_filters(self._settings, T_ref, cov_ref),
+            scores=dict(prior),
+            history_scores=dict(prior),
         )
 
     def _floor(self, dim: int) -> np.ndarray:
@@ -229,12 +234,14 @@ class JointLevel:
         born: list[str] = []
         for name in ("rigid", "disconnected", "prismatic", "revolute"):
             f = pair.filters[name]
-            was_initialized = f.initialized
+            was_initialized, restarts = f.initialized, f.n_restarts
             f.predict(dt)
             ll = f.correct(m, pair.history)
             lls[name] = lls["rigid"] if ll is None else ll
-            if f.initialized and not was_initialized:
-                born.append(name)
+            if f.initialized and f.n_restarts > restarts:
+                born.append((name, True))
+            elif f.initialized and not was_initialized:
+                born.append((name, False))
             if name in pair.ranges and f.initialized:
                 rng = pair.ranges[name]
                 rng[0], rng[1] = min(rng[0], f.value), max(rng[1], f.value)
@@ -242,12 +249,18 @@ class JointLevel:
             penalty = self.config.occam_nats * _N_PARAMS[name]
             pair.scores[name] = lam * pair.scores[name] + ll - penalty
             pair.history_scores[name] += ll - penalty
-        for name in born:
-            # Until its motion is identifiable a joint cannot predict it, and only the free
-            # motion describes it; the joint starts from that evidence and must then beat the
-            # free motion by predicting better.
+        for name, restarted in born:
+            # Until its motion is identifiable a joint cannot be tested against the data: the
+            # motion so far was within what it could not tell from rest, and the models that
+            # could describe it carry the evidence. A new joint starts level with the best of
+            # them and must then win by predicting better. A restarted joint (it had lost track)
+            # starts below the free motion, so that a free motion does not flicker through joints.
             for scores in (pair.scores, pair.history_scores):
-                scores[name] = max(scores[name], scores["disconnected"])
+                if restarted:
+                    start = scores["disconnected"] - self.config.restart_margin_nats
+                else:
+                    start = max(v for n, v in scores.items() if n != name)
+                scores[name] = max(scores[name], start)
         for scores in (pair.scores, pair.history_scores):
             top = max(scores.values())
             for name in scores:
@@ -416,7 +429,7 @@ class JointLevel:
             if isinstance(f, PrismaticFilter):
                 g = np.concatenate([np.zeros(3), f.axis])
             elif isinstance(f, RevoluteFilter):
-                g = np.concatenate([f.axis, np.cross(f.point, f.axis)])
+                g = np.concatenate([f.axis, cross(f.point, f.axis)])
             step = f.rate * dt
             T_p_c = se3.exp(g * step) @ T_p_c
             assert f.ekf is not None
@@ -526,7 +539,7 @@ def _value_of(f: JointFilter, m: Measurement) -> float:
     u1 = m.x - p
     u0 = u0 - np.dot(u0, a) * a
     u1 = u1 - np.dot(u1, a) * a
-    return float(np.arctan2(np.dot(np.cross(u0, u1), a), np.dot(u0, u1)))
+    return float(np.arctan2(np.dot(cross(u0, u1), a), np.dot(u0, u1)))
 
 
 # -------------------------------------------------------------------------------------------
