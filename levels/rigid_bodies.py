@@ -32,6 +32,7 @@ from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePredict
 from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
 from omip_py.levels.rigid_bodies_birth import Birth, find_births
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
@@ -118,11 +119,15 @@ class RigidBodyLevel:
         self.config = config or RigidBodiesConfig()
         self.static_camera = static_camera
         if segmenter is None:
-            segmenter = _avped(segmentation or AvpedConfig())
-        self._segmenter = segmenter
+            segmenter = AvpedSegmenter(segmentation or AvpedConfig())
+        self._segmenter: Segmenter = segmenter
         c = self.config
         self._noise = MotionNoise(
-            c.accel_noise_rot, c.accel_noise_lin, c.feature_model_std_m, c.max_independent_features
+            c.accel_noise_rot,
+            c.accel_noise_lin,
+            c.feature_model_std_m,
+            c.max_independent_features,
+            c.huber_sigma,
         )
         self._rng = np.random.default_rng(c.seed)
         self._history = FeatureHistory(c.history_frames)
@@ -183,7 +188,7 @@ class RigidBodyLevel:
                 self._correct_body(body, k, row, z, C, prediction, dt)
             self._retire()
             self._assign_free(k, ids)
-            self._segment_and_birth(k, ids, z)
+            self._segment_and_birth(k, ids, z, C)
 
         self._frame, self._stamp = k, stamp
         self._cameras = (self._cameras + [(stamp, T_cam)])[-2:]
@@ -416,12 +421,15 @@ class RigidBodyLevel:
         q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
         body.members.add(ids, q.mean(axis=0))
 
-    def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray) -> None:
-        if self._segmenter is None:
-            return
+    def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
         cand = ~np.isin(ids, moving)
-        self._segmenter.update(ids[cand], z[cand])
+        if isinstance(self._segmenter, AvpedSegmenter) and not self.static_camera:
+            # camera0 coordinates: the depth axis is not the third one once the camera has moved
+            std = np.sqrt(np.linalg.eigvalsh(C[cand])[:, -1])
+            self._segmenter.update(ids[cand], z[cand], noise_std=std)
+        else:
+            self._segmenter.update(ids[cand], z[cand])
         if k % self.config.segment_every != 0:
             return
         segmentation = self._segmenter.segment()
@@ -590,10 +598,3 @@ class RigidBodyLevel:
         return {b.id: b.winner for b in self._bodies}
 
 
-def _avped(config: AvpedConfig) -> Segmenter | None:
-    """The AVPED segmenter, or None (no body birth) where the module is not installed."""
-    try:
-        from omip_py.levels.segmentation.avped import AvpedSegmenter
-    except ImportError:
-        return None
-    return AvpedSegmenter(config)

@@ -58,12 +58,15 @@ class MotionNoise:
         accel_lin: white linear-acceleration density (m/s^2 per sqrt(Hz)).
         model_std_m: per-feature model error (m) added to every feature's covariance.
         max_independent: the information of the features is capped at that of this many.
+        huber_sigma: features with a Mahalanobis residual beyond this are down-weighted (Huber);
+            0 turns the robust weighting off.
     """
 
     accel_rot: float = 3.0
     accel_lin: float = 1.0
     model_std_m: float = 0.003
     max_independent: int = 30
+    huber_sigma: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -236,7 +239,7 @@ def update(
     z_c0: np.ndarray,
     cov_c0: np.ndarray,
     noise: MotionNoise,
-    iterations: int = 2,
+    iterations: int = 3,
 ) -> BodyEstimate:
     """Iterated EKF update with the features' measured positions.
 
@@ -260,8 +263,15 @@ def update(
     delta = np.zeros(12)
     for _ in range(iterations):
         pose = est.pose @ se3.exp(delta[:6])
-        W = np.linalg.inv(_body_frame_noise(pose, cov_c0, noise)) * scale
+        W = np.linalg.inv(_body_frame_noise(pose, cov_c0, noise))
         r_b = (z_c0 - se3.transform_points(pose, points_b)) @ pose[:3, :3]
+        if noise.huber_sigma > 0:
+            # Huber weights: a feature that drifts off the body (a neighbouring part moving almost
+            # alike, a slipping track) pulls with a bounded force until the gate drops it.
+            d = np.sqrt(np.einsum("ni,nij,nj->n", r_b, W, r_b))
+            w = np.minimum(1.0, noise.huber_sigma / np.maximum(d, 1e-12))
+            W = W * w[:, None, None]
+        W = W * scale
         HtW = np.einsum("nji,njk->nik", H, W)
         J = np.einsum("nij,njk->ik", HtW, H)
         g = np.einsum("nij,nj->i", HtW, r_b)

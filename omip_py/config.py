@@ -175,6 +175,9 @@ class RigidBodiesConfig:
     max_independent_features: int = 30
     """Features are correlated, not independent exact measurements: a body's update carries at most
     the information of this many features."""
+    huber_sigma: float = 2.0
+    """Features whose residual exceeds this many standard deviations are down-weighted (Huber) in
+    a body's update; 0 turns the robust weighting off."""
     pose_cov_floor_m: float = 0.003
     """Floor (1 sigma, m) added to every reported body-pose translation variance."""
     pose_cov_floor_deg: float = 1.0

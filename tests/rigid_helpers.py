@@ -1,19 +1,14 @@
-"""Test helpers for level 2: small synthetic articulated scenes, feature sets, a stand-in segmenter
-and the accuracy/segmentation measures the rigid-body tests assert on."""
+"""Test helpers for level 2: small synthetic articulated scenes, a stand-in for level 1, and the
+accuracy and segmentation measures the rigid-body tests assert on."""
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from omip_py.estimator import BodyPrediction, BodySet, CameraIntrinsics, FeatureSet
-from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 
 INTRINSICS = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
@@ -287,46 +282,3 @@ def segmentation_scores(scene: Scene, bs: BodySet) -> tuple[np.ndarray, np.ndarr
             precision[c] = overlap[r, c] / body_size[r]
             recall[c] = overlap[r, c] / sizes[c]
     return precision, recall
-
-
-# ---------------------------------------------------------------------------------------------
-# a stand-in segmenter
-# ---------------------------------------------------------------------------------------------
-class RigidityGraphSegmenter:
-    """Connected components of the k-nearest-neighbour graph whose edges kept their length over a
-    window (a Delaunay-edge-style baseline, implementing the Segmenter protocol)."""
-
-    def __init__(self, window: int = 10, neighbours: int = 8, tolerance_m: float = 0.015) -> None:
-        self.window, self.neighbours, self.tolerance = window, neighbours, tolerance_m
-        self._tracks: dict[int, deque] = {}
-        self._ids = np.zeros(0, np.int64)
-
-    def update(self, ids: np.ndarray, points: np.ndarray) -> None:
-        alive = set(ids.tolist())
-        for i in [i for i in self._tracks if i not in alive]:
-            del self._tracks[i]
-        for i, p in zip(ids.tolist(), points, strict=True):
-            self._tracks.setdefault(i, deque(maxlen=self.window)).append(p)
-        self._ids = np.asarray(ids, np.int64)
-
-    def segment(self) -> Segmentation:
-        ids = self._ids
-        full = np.array([len(self._tracks[i]) == self.window for i in ids.tolist()], bool)
-        labels = np.full(len(ids), -1, np.int64)
-        idx = np.flatnonzero(full)
-        if len(idx) < 2:
-            return Segmentation(ids, labels, 0)
-        tr = np.stack([np.stack(self._tracks[int(ids[i])]) for i in idx], axis=1)  # (W, M, 3)
-        k = min(self.neighbours + 1, len(idx))
-        _, nn = cKDTree(tr[-1]).query(tr[-1], k=k)
-        a = np.repeat(np.arange(len(idx)), k - 1)
-        b = nn[:, 1:].ravel()
-        d = np.linalg.norm(tr[:, a] - tr[:, b], axis=2)
-        rigid = (d.max(axis=0) - d.min(axis=0)) < self.tolerance
-        g = coo_matrix((np.ones(rigid.sum()), (a[rigid], b[rigid])), shape=(len(idx),) * 2)
-        n, comp = connected_components(g, directed=False)
-        labels[idx] = comp
-        return Segmentation(ids, labels, int(n))
-
-    def structure(self) -> list[tuple[int, int]]:
-        return []

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from rigid_helpers import (
     FPS,
-    RigidityGraphSegmenter,
     Tracker,
     body_part,
     centroid_error,
@@ -27,7 +26,7 @@ ONSET = 8  # frame at which the scenes' parts start to move
 
 
 def _level(config: RigidBodiesConfig | None = None, static_camera: bool = True) -> RigidBodyLevel:
-    return RigidBodyLevel(config, static_camera=static_camera, segmenter=RigidityGraphSegmenter())
+    return RigidBodyLevel(config, static_camera=static_camera)
 
 
 def _summary(scene, out):
@@ -53,9 +52,12 @@ def test_bodies_are_born_segmented_and_tracked_in_static_scenes(name):
     for part, r in res.items():
         onset = ONSET + (6 if (name, part) == ("three", 3) else 0)
         assert len(r["ids"]) == 1, "a part is never split into two bodies"
-        assert r["birth"] - onset <= 20, f"birth latency {r['birth'] - onset} frames"
+        # the parts need 5-6 frames to move 3 cm or 6 degrees, segmentation runs every 5 frames
+        assert r["birth"] - onset <= 12, f"birth latency {r['birth'] - onset} frames"
         assert np.mean(r["c"]) < 3.0 and np.max(r["c"]) < 6.0
-        assert np.mean(r["rot"]) < 0.6
+        # rotation is noise-limited by the parts' small extent across the depth axis (a 0.2 m
+        # drawer front, 3.4 mm depth noise): about 0.5 degrees, 1 degree for the smallest part
+        assert np.mean(r["rot"]) < 1.2
     precision, recall = segmentation_scores(scene, out[-1])
     assert precision.min() > 0.95 and recall.min() > 0.85
 
