@@ -141,7 +141,6 @@ class RigidBodyLevel:
         self._cam_known = False
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._freed_from: dict[int, tuple[int, int]] = {}
-        self._assign_gate = assign_gate(c.assign_window, c.assign_confidence)
 
     # -----------------------------------------------------------------------------------------
     # correct
@@ -173,7 +172,7 @@ class RigidBodyLevel:
         T_cam = self._camera_pose(features, row, T_c0_ck, dt)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
-        C = np.einsum("ij,njk,lk->nil", R_cam, features.covariances, R_cam)
+        C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
         self._history.add(k, ids, z, C)
         self._stamps[k] = stamp
         for f in list(self._stamps):
@@ -363,21 +362,17 @@ class RigidBodyLevel:
 
     def _assign_free(self, k: int, ids: np.ndarray) -> None:
         free = ids[~np.isin(ids, self._assigned_ids())]
-        if len(free) == 0:
+        if len(free) == 0 or len(self._history.frames) < self.config.assign_window:
             return
-        window = self.config.assign_window
-        frames = self._history.frames[-window:]
-        if len(frames) < window:
-            return
-        _, pts, covs = self._history.tracks(free, frames)
-        full = ~np.isnan(pts[..., 0]).any(axis=0)
-        free, pts, covs = free[full], pts[:, full], covs[:, full]
-        if len(free) == 0:
-            return
-        _, owner = self._explaining_body(free, frames, pts, covs, bodies=None)
+        frames, pts, covs = self._history.tracks(free)
+        present = ~np.isnan(pts[..., 0])
+        # consecutive frames up to now in which each feature was seen
+        run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(free)), bool)]), axis=0)
+        owner = self._explaining_body(free, frames, pts, covs, run)
         for body_id in sorted({int(o) for o in owner if o >= 0}):
             sel = owner == body_id
-            self._join(body_id, free[sel], frames, pts[:, sel])
+            L = int(run[sel].min())
+            self._join(body_id, free[sel], frames[-L:], pts[-L:, sel])
 
     def _explaining_body(
         self,
@@ -385,32 +380,55 @@ class RigidBodyLevel:
         frames: list[int],
         pts: np.ndarray,
         covs: np.ndarray,
-        bodies: list[_Body] | None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Per feature the smallest track chi-square over the bodies and that body's id (-1: none
-        within the gate). ``bodies`` None means the static body and every moving body."""
-        candidates: list[tuple[int, np.ndarray]] = []
-        if bodies is None:
-            candidates.append((STATIC_BODY, np.tile(np.eye(4), (len(frames), 1, 1))))
-            bodies = self._bodies
-        for b in bodies:
-            candidates.append((b.id, np.stack([b.pose_at(f) for f in frames])))
-        chis = np.full((len(candidates), len(ids)), np.inf)
+        run: np.ndarray,
+    ) -> np.ndarray:
+        """The body that explains each feature's track, or -1.
+
+        Each body is tested over the feature's track since the body's first frame (at most
+        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
+        that move alike for a few frames. The track chi-square, relative to its gate, must pass,
+        and the second-best body must do ``assign_margin`` times worse.
+
+        Args:
+            ids: feature ids (M,).
+            frames: frame indices (W,) of the tracks.
+            pts, covs: tracks (W, M, 3) and covariances (W, M, 3, 3) in camera0 (NaN: unseen).
+            run: frames (M,) each feature has been seen without a break, up to the last.
+
+        Returns:
+            Owner body id (M,) or -1.
+        """
+        c = self.config
+        candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
+        candidates += [(b.id, b.first_frame) for b in self._bodies]
+        bodies = {b.id: b for b in self._bodies}
+        ratio = np.full((len(candidates), len(ids)), np.inf)
         recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
-        for row, (body_id, poses) in enumerate(candidates):
-            chi = track_chi2(poses, pts, covs, self.config.feature_model_std_m)
-            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[0])
-            chis[row] = np.where(barred, np.inf, chi)
-        order = np.argsort(chis, axis=0)
+        for row, (body_id, first) in enumerate(candidates):
+            since = sum(1 for f in frames if f >= first)
+            L = np.minimum(np.minimum(run, since), c.assign_max_window)
+            for length in np.unique(L[L >= c.assign_window]).tolist():
+                sel = np.flatnonzero(L == length)
+                window = frames[-length:]
+                if body_id == STATIC_BODY:
+                    poses = np.tile(np.eye(4), (length, 1, 1))
+                else:
+                    poses = np.stack([bodies[body_id].pose_at(f) for f in window])
+                chi = track_chi2(
+                    poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m
+                )
+                ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
+            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
+            ratio[row, barred] = np.inf
+        order = np.argsort(ratio, axis=0)
         cols = np.arange(len(ids))
-        best = chis[order[0], cols]
-        second = chis[order[1], cols] if len(candidates) > 1 else np.full(len(ids), np.inf)
+        best = ratio[order[0], cols]
+        second = ratio[order[1], cols] if len(candidates) > 1 else np.full(len(ids), np.inf)
         # A track that two bodies explain about equally well (both still, or moving alike over the
         # window) stays free until their motions tell them apart.
-        ok = (best < self._assign_gate) & (second > self.config.assign_margin * best)
+        ok = (best < 1.0) & (second > c.assign_margin * best)
         ids_of = np.array([body_id for body_id, _ in candidates])
-        owner = np.where(ok, ids_of[order[0]], -1)
-        return best, owner
+        return np.where(ok, ids_of[order[0]], -1)
 
     def _join(self, body_id: int, ids: np.ndarray, frames: list[int], pts: np.ndarray) -> None:
         if body_id == STATIC_BODY:
@@ -558,13 +576,13 @@ class RigidBodyLevel:
             j = order[np.searchsorted(last_ids, members.ids, sorter=order)]
             H = body_ekf.feature_jacobians(members.points_b)
             R = T_c0_b[:3, :3]
-            S_b = np.einsum("nij,jk,nlk->nil", H, pose_cov, H)
-            S_c0 = np.einsum("ij,njk,lk->nil", R, S_b, R) + last_C[j] + model
+            S_b = H @ pose_cov @ H.transpose(0, 2, 1)
+            S_c0 = R @ S_b @ R.T + last_C[j] + model
             T = T_ck_c0 @ T_c0_b
             Rk = T_ck_c0[:3, :3]
             out_ids.append(members.ids)
             out_pts.append(se3.transform_points(T, members.points_b))
-            out_cov.append(np.einsum("ij,njk,lk->nil", Rk, S_c0, Rk))
+            out_cov.append(Rk @ S_c0 @ Rk.T)
         if not out_ids:
             return FeaturePrediction.empty()
         return FeaturePrediction(

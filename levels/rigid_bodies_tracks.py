@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 
 import numpy as np
@@ -53,6 +54,7 @@ class FeatureHistory:
         return [f[0] for f in sel], pts, covs
 
 
+@functools.lru_cache(maxsize=256)
 def assign_gate(window: int, confidence: float) -> float:
     """Chi-square gate of a track of ``window`` frames explained by a rigid body (3(W-1) dof)."""
     return float(chi2.ppf(confidence, 3 * (window - 1)))

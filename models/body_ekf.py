@@ -196,7 +196,7 @@ def feature_jacobians(points_b: np.ndarray) -> np.ndarray:
 
 def _body_frame_noise(pose: np.ndarray, cov_c0: np.ndarray, noise: MotionNoise) -> np.ndarray:
     R = pose[:3, :3]
-    Rb = np.einsum("ji,njk,kl->nil", R, cov_c0, R)
+    Rb = R.T @ cov_c0 @ R
     return Rb + np.eye(3) * noise.model_std_m**2
 
 
@@ -224,12 +224,10 @@ def innovations(
     pred = se3.transform_points(est.pose, points_b)
     r = z_c0 - pred
     H = feature_jacobians(points_b)
-    S_b = np.einsum("nij,jk,nlk->nil", H, est.cov[:6, :6], H) + _body_frame_noise(
-        est.pose, cov_c0, noise
-    )
+    S_b = H @ est.cov[:6, :6] @ H.transpose(0, 2, 1) + _body_frame_noise(est.pose, cov_c0, noise)
     r_b = r @ R
     d2 = np.einsum("ni,ni->n", r_b, np.linalg.solve(S_b, r_b[..., None])[..., 0])
-    S = np.einsum("ij,njk,lk->nil", R, S_b, R)
+    S = R @ S_b @ R.T
     return r, d2, S
 
 
@@ -268,13 +266,13 @@ def update(
         if noise.huber_sigma > 0:
             # Huber weights: a feature that drifts off the body (a neighbouring part moving almost
             # alike, a slipping track) pulls with a bounded force until the gate drops it.
-            d = np.sqrt(np.einsum("ni,nij,nj->n", r_b, W, r_b))
+            d = np.sqrt((r_b[:, None, :] @ W @ r_b[..., None])[:, 0, 0])
             w = np.minimum(1.0, noise.huber_sigma / np.maximum(d, 1e-12))
             W = W * w[:, None, None]
         W = W * scale
-        HtW = np.einsum("nji,njk->nik", H, W)
-        J = np.einsum("nij,njk->ik", HtW, H)
-        g = np.einsum("nij,nj->i", HtW, r_b)
+        HtW = H.transpose(0, 2, 1) @ W
+        J = (HtW @ H).sum(axis=0)
+        g = (HtW @ r_b[..., None]).sum(axis=0)[:, 0]
         info = info_prior.copy()
         info[:6, :6] += J
         rhs = np.zeros(12)

@@ -199,6 +199,8 @@ class RigidBodiesConfig:
     inside the gate (fixed afterwards, so that a body is not dragged by a feature leaving it)."""
     assign_window: int = 8
     """Frames of track a free feature needs before it can join a body."""
+    assign_max_window: int = 20
+    """Longest track (frames) over which a body's motion is tested against a free feature."""
     assign_confidence: float = 0.99
     """Chi-square confidence of the gate a free feature's track must pass to join a body."""
     assign_margin: float = 2.0
