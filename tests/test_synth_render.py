@@ -82,7 +82,7 @@ def test_joint_axis_lies_on_the_hinge_edge(name, child):
     r = _renderer(name, frames=90, noise="none")
     truth = r.truth()
     joint = truth.joint_of(child)
-    frames = [0, int(np.argmax(joint.values >= 0.25 * joint.values.max()))]
+    frames = [0, int(np.argmax(joint.values >= 0.1 * joint.values.max()))]
     if joint.parent != 0:
         frames.append(joint.onset - 1)  # the parent has moved, the child not yet
     axis_w = np.abs(r.motion.T_w_c0[:3, :3] @ joint.axis)
@@ -203,3 +203,19 @@ def test_frames_carry_camera_pose_intrinsics_and_stamps():
         assert f.rgb.shape == (48, 64, 3) and f.rgb.dtype == np.uint8
         assert f.depth.shape == (48, 64) and f.depth.dtype == np.float32
         assert f.intrinsics.cx == 31.5 and f.intrinsics.fx == 52.5
+
+
+@pytest.mark.parametrize("name", ["drawer", "door", "lid", "cabinet", "chain", "free"])
+def test_level1_finds_features_on_every_moving_part(name):
+    """With level 1's defaults, every moving part gets its share of features at frame 0."""
+    from omip_py.levels.features import FeatureTracker
+
+    scene = get_scene(name)
+    frame, ft = Renderer(scene, SynthOptions(frames=30)).render(0)
+    features = FeatureTracker().correct(frame, None)
+    uv = np.rint(features.pixels).astype(int)
+    labels = ft.labels[uv[:, 1], uv[:, 0]]
+    for i in range(1, len(scene.parts)):
+        assert (ft.labels == i).mean() >= 0.09  # framed so that each part is well in view
+        assert np.sum(labels == i) >= 30, (scene.parts[i].name, np.sum(labels == i))
+    assert np.sum(labels == 0) >= 100  # and the static part keeps plenty for the camera motion

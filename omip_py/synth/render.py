@@ -9,9 +9,10 @@ frame from the hit's triangle and barycentric coordinates), so the texture moves
 part and has corners for Shi-Tomasi at every scale from 1 to 10 cm; faces are shaded by a fixed
 light so that turning parts change brightness as real ones do.
 
-'kinect' noise: depth noise sigma = 1.5e-3 z^2 m, millimetre quantisation, holes at depth edges,
-at grazing angles and at random, depth outside [min_range_m, max_range_m] invalid; Gaussian colour
-noise. Every random draw comes from a generator seeded by (seed, frame).
+'kinect' noise: depth noise sigma = 1.5e-3 z^2 m correlated over a few pixels, millimetre
+quantisation, holes in the shadow beside depth edges and at grazing angles, depth outside
+[min_range_m, max_range_m] invalid; Gaussian colour noise. Every random draw comes from a
+generator seeded by (seed, frame).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from omip_py.estimator import Frame
 from omip_py.synth.kinematics import SceneMotion, scene_motion
 from omip_py.synth.options import SynthOptions
-from omip_py.synth.scenes import Box, SceneSpec, get_scene
+from omip_py.synth.scenes import ROOM_BOXES, Box, SceneSpec, get_scene
 from omip_py.synth.truth import NO_LABEL, OCCLUDER_LABEL, SceneTruth, truth_from_motion
 
 __all__ = ["FrameTruth", "Renderer", "render_scene"]
@@ -48,13 +49,20 @@ COLOR_SIGMA = 2.5
 _PART_TINTS = np.array(
     [
         [0.95, 0.92, 0.85],  # static: warm grey
-        [0.55, 0.75, 1.00],  # blue
-        [1.00, 0.70, 0.45],  # orange
-        [0.60, 1.00, 0.60],  # green
-        [1.00, 0.60, 0.85],  # pink
+        [1.00, 0.88, 0.35],  # yellow
+        [0.60, 0.95, 1.00],  # cyan
+        [0.70, 1.00, 0.65],  # green
+        [1.00, 0.75, 0.95],  # pink
     ]
 )
 _HAND_TINT = np.array([1.0, 0.78, 0.62])
+# Texture contrast (darkest, brightest fraction of the tint): moving parts have the strongest,
+# so that they are as corner-rich as anything around them; the room the weakest; skin is smooth.
+_CONTRAST_MOVING = (0.05, 1.0)
+_CONTRAST_CARCASS = (0.22, 0.90)
+_CONTRAST_ROOM = (0.28, 0.85)
+_CONTRAST_HAND = (0.55, 0.90)
+_MOVING_TEXTURE_SCALE = 1.0
 _LIGHT_W = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
@@ -75,19 +83,25 @@ class FrameTruth:
 
 
 @lru_cache(maxsize=4)
-def _texture(seed: int) -> np.ndarray:
-    """A tileable grey texture (TILE, TILE) float32 in [1/6, 1] with corners at 1-10 cm scales."""
+def _texture(seed: int, min_wavelength_m: float) -> np.ndarray:
+    """A tileable texture (TILE, TILE) float32 in [0, 1]: sharp-edged blobs 1-6 cm across.
+
+    Band-pass noise (flat spectrum between ``min_wavelength_m`` and 6 cm, plus a weaker 1/f part
+    up to 30 cm) pushed towards black and white by a tanh, so that blob edges meet at corners
+    everywhere; the band's lower end keeps the pattern above the pixel scale, so that it does not
+    alias as surfaces move.
+    """
     rng = np.random.default_rng([seed, 6])
-    f = np.fft.fftfreq(TILE)
+    f = np.fft.fftfreq(TILE) / TEXEL_M  # cycles per metre
     r = np.hypot(f[:, None], f[None, :])
-    # Band-limited 1/f noise: wavelengths from 8 texels (2 cm) up to the tile.
-    amp = np.where((r > 0) & (r < 1.0 / 8.0), 1.0 / np.maximum(r, 1e-6), 0.0)
-    amp *= np.exp(-((r * 8.0) ** 4))
+    lo, hi = 1.0 / 0.06, 1.0 / min_wavelength_m
+    amp = np.exp(-((r / hi) ** 6)) * (1.0 - np.exp(-((r / lo) ** 2)))
+    # A weaker 1/f component at 6-30 cm makes every neighbourhood look different from the next.
+    amp += 0.35 * np.exp(-((r / lo) ** 2)) * (r > 1.0 / 0.3) * lo / np.maximum(r, 1e-6)
     spec = amp * np.exp(2j * np.pi * rng.random((TILE, TILE)))
     noise = np.real(np.fft.ifft2(spec))
     noise = (noise - noise.mean()) / noise.std()
-    # Grey levels from 40 to 240 out of 240: no face is pitch black or saturated.
-    return ((40.0 + 100.0 * (1.0 + np.tanh(1.3 * noise))) / 240.0).astype(np.float32)
+    return (0.5 + 0.5 * np.tanh(2.0 * noise)).astype(np.float32)
 
 
 def _box_faces(box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -130,38 +144,52 @@ class Renderer:
         self.scene = scene
         self.options = options
         self.motion = motion or scene_motion(scene, options)
-        self.texture = _texture(options.seed)
+        # The finest texture detail spans at least 4 pixels at 1.2 m.
+        self.texture = _texture(options.seed, max(0.01, 4 * 1.2 / min(options.fx, options.fy)))
         rng = np.random.default_rng([options.seed, 7])
-        verts, tris, tex, owner, tint = [], [], [], [], []
-        boxes = [(i, b) for i, p in enumerate(scene.parts) for b in p.boxes]
-        boxes += [(OCCLUDER_LABEL, b) for b in scene.hand_boxes]
-        for lab, box in boxes:
+        verts, tris, tex, owner, tint, contrast = [], [], [], [], [], []
+        boxes = [(i, j, b) for i, p in enumerate(scene.parts) for j, b in enumerate(p.boxes)]
+        boxes += [(OCCLUDER_LABEL, 0, b) for b in scene.hand_boxes]
+        for lab, j, box in boxes:
             v, t, uv = _box_faces(box)
             # Each face gets its own random place in the tile, so faces do not look alike.
             offsets = np.repeat(rng.uniform(0, TILE, (6, 2)), 4, axis=0)
             tris.append(t + sum(len(x) for x in verts))
             verts.append(v)
-            tex.append(uv / TEXEL_M + offsets)
+            # Moving parts wear a finer pattern: they are nearer the camera than most of the room,
+            # and their corners must be as strong in pixels as anything around them.
+            scale = _MOVING_TEXTURE_SCALE if lab != 0 else 1.0
+            tex.append(uv / (TEXEL_M * scale) + offsets)
             owner.append(np.full(len(t), lab))
-            shade = rng.uniform(0.85, 1.15, (6, 1))
+            shade = rng.uniform(0.95, 1.05, (6, 1))
             base = _HAND_TINT if lab == OCCLUDER_LABEL else _PART_TINTS[lab % len(_PART_TINTS)]
             tint.append(np.repeat(base[None] * shade, 2, axis=0))
+            if lab == OCCLUDER_LABEL:
+                c = _CONTRAST_HAND
+            elif lab != 0:
+                c = _CONTRAST_MOVING
+            else:
+                c = _CONTRAST_ROOM if j < len(ROOM_BOXES) else _CONTRAST_CARCASS
+            contrast.append(np.tile(c, (len(t), 1)))
         self.vertices = np.concatenate(verts)  # (V, 3) at rest, in W (hand: in its frame)
         self.triangles = np.concatenate(tris).astype(np.uint32)  # (T, 3)
         self.tex = np.concatenate(tex).astype(np.float32)  # (V, 2) texel coordinates
         self.tri_owner = np.concatenate(owner).astype(np.int16)  # (T,)
         self.tri_tint = np.concatenate(tint).astype(np.float32)  # (T, 3)
+        tri_contrast = np.concatenate(contrast).astype(np.float32)  # (T, 2) darkest, brightest
         self.vertex_owner = np.zeros(len(self.vertices), dtype=np.int64)
         self.vertex_owner[self.triangles.reshape(-1)] = np.repeat(self.tri_owner, 3)
         # Texel coordinates of each triangle's corners, for interpolation at the hits.
-        # Per-triangle table (T + 1, 10), the last row for "no hit": texel coordinates of corner 0
-        # and the edges to corners 1 and 2, colour (grey 1 maps to level 240), plane offset.
+        # Per-triangle table (T + 1, 13), the last row for "no hit": texel coordinates of corner 0
+        # and the edges to corners 1 and 2, colour at texture 0 and its gain to texture 1 (levels
+        # of 255), plane offset.
         t_tex = self.tex[self.triangles]
-        table = np.zeros((len(self.triangles) + 1, 10), np.float32)
+        table = np.zeros((len(self.triangles) + 1, 13), np.float32)
         table[:-1, 0:2] = t_tex[:, 0]
         table[:-1, 2:4] = t_tex[:, 1] - t_tex[:, 0]
         table[:-1, 4:6] = t_tex[:, 2] - t_tex[:, 0]
-        table[:-1, 6:9] = self.tri_tint * 240.0
+        table[:-1, 6:9] = self.tri_tint * tri_contrast[:, :1] * 250.0
+        table[:-1, 9:12] = self.tri_tint * (tri_contrast[:, 1:] - tri_contrast[:, :1]) * 250.0
         table[-1, 6:9] = 30.0
         self._table = table
         self._noise = _NoisePool(options.height, options.width, options.seed)
@@ -226,22 +254,23 @@ class Renderer:
         light_ck = self._T_ck_w[k][:3, :3] @ _LIGHT_W
         shade = 0.55 + 0.45 * np.clip(n @ light_ck, 0.0, 1.0)
         table = self._table.copy()
-        table[:-1, 6:9] *= shade[:, None]
-        table[:-1, 9] = np.abs(np.einsum("ti,ti->t", n, tv[:, 0]))
+        table[:-1, 6:12] *= shade[:, None]
+        table[:-1, 12] = np.abs(np.einsum("ti,ti->t", n, tv[:, 0]))
         # One gather of everything a pixel needs from its triangle.
         g = np.take(table, tri, axis=0)
         tx = g[..., 2:4] * bary[..., 0:1]
         tx += g[..., 0:2]
         tx += g[..., 4:6] * bary[..., 1:2]
         grey = cv2.remap(self.texture, tx, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        rgb = g[..., 6:9] * grey[..., None]
+        rgb = g[..., 9:12] * grey[..., None]
+        rgb += g[..., 6:9]
         labels = np.append(self.tri_owner, np.int16(NO_LABEL))[tri]
         depth_true = np.where(valid, z, np.float32(np.nan))
 
         if opts.noise == "kinect":
             rng = np.random.default_rng([opts.seed, 5, k])
             with np.errstate(divide="ignore", invalid="ignore"):
-                cos_inc = g[..., 9] * self._inv_ray_norm / z
+                cos_inc = g[..., 12] * self._inv_ray_norm / z
             depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
             rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
             np.maximum(rgb, 0.0, out=rgb)
@@ -311,18 +340,20 @@ def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: 
     zf = np.nan_to_num(z, nan=0.0)
     noise = pool.depth_field(z.shape, rng) * np.float32(DEPTH_SIGMA_Z2)
     out = np.rint((zf + noise * zf * zf) * 1000.0) / np.float32(1000.0)
-    # Depth edges: a neighbour more than EDGE_JUMP * z away (or no surface); dilated by a pixel.
+    # The projector's shadow: pixels beside a nearer surface (a neighbour more than EDGE_JUMP * z
+    # nearer, or no surface at all) return no depth, as do most pixels on the nearer side's rim.
     big = np.where(np.isfinite(z), z, 1e3).astype(np.float32)
-    zmax = cv2.dilate(big, np.ones((3, 3), np.uint8))
-    zmin = cv2.erode(big, np.ones((3, 3), np.uint8))
-    edge = ((zmax - zmin) > EDGE_JUMP * zmin).astype(np.uint8)
-    edge = cv2.dilate(edge, np.ones((3, 3), np.uint8)).astype(bool)
+    kernel = np.ones((3, 3), np.uint8)
+    zmin = cv2.erode(big, kernel)
+    zmax = cv2.dilate(big, kernel)
+    far_side = (big - zmin) > EDGE_JUMP * zmin
+    near_side = (zmax - big) > EDGE_JUMP * big
+    shadow = cv2.dilate(far_side.astype(np.uint8), np.ones((1, 3), np.uint8)).astype(bool)
     draw = pool.uniform(z.shape, rng)
-    holes = edge & (draw < 0.85)
+    holes = (shadow & (draw < 0.9)) | (near_side & (draw < 0.4))
     # Grazing surfaces return nothing; nearly grazing ones are patchy.
     holes |= cos_inc < GRAZING_COS
     holes |= (cos_inc < 2 * GRAZING_COS) & (draw < 0.5)
-    holes |= draw > 0.997
     holes |= ~np.isfinite(z) | (out < opts.min_range_m) | (out > opts.max_range_m)
     out[holes] = np.nan
     return out.astype(np.float32)

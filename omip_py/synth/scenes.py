@@ -199,6 +199,16 @@ _HAND = (
 _DEG = np.pi / 180.0
 
 
+def _camera(target: tuple[float, float, float], distance: float, azimuth_deg: float,
+            elevation_deg: float) -> dict:
+    """Eye and target of a camera looking at ``target`` from ``distance`` metres, from the front
+    (-y) turned by ``azimuth_deg`` towards +x and raised by ``elevation_deg``."""
+    az, el = azimuth_deg * _DEG, elevation_deg * _DEG
+    t = np.asarray(target, dtype=float)
+    eye = t + distance * np.array([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    return {"eye": tuple(eye.tolist()), "target": tuple(t.tolist())}
+
+
 def _drawer_parts(
     carcass_x: tuple[float, float], carcass_z: tuple[float, float], drawer_z: tuple[float, float]
 ) -> tuple[Box, Box, Box]:
@@ -213,7 +223,7 @@ def _drawer_parts(
 
 
 def _scene_drawer() -> SceneSpec:
-    carcass, drawer, handle = _drawer_parts((-0.3, 0.3), (0.0, 0.8), (0.56, 0.75))
+    carcass, drawer, handle = _drawer_parts((-0.35, 0.35), (0.0, 0.8), (0.46, 0.76))
     zc = handle.center[2]
     profile = Profile(((0.0, 0.0), (0.15, 0.0), (0.45, 0.26), (0.55, 0.26), (0.75, 0.12),
                        (0.82, 0.12), (0.95, 0.22), (1.0, 0.22)))
@@ -226,8 +236,7 @@ def _scene_drawer() -> SceneSpec:
                                                              None, profile),
                      handle=(0.0, 0.222, zc)),
         ),
-        eye=(0.35, -0.75, 1.3),
-        target=(0.0, 0.3, 0.5),
+        **_camera((0.0, 0.1, 0.55), 0.9, 20.0, 35.0),
         hand_boxes=_HAND,
     )
 
@@ -262,8 +271,7 @@ def _scene_door() -> SceneSpec:
             PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, profile),
                      handle=grip),
         ),
-        eye=(0.45, -1.0, 1.35),
-        target=(0.0, 0.3, 0.55),
+        **_camera((0.0, 0.1, 0.55), 1.35, -25.0, 25.0),
         hand_boxes=_HAND,
     )
 
@@ -285,10 +293,10 @@ def _lid_boxes(
 
 
 def _scene_lid() -> SceneSpec:
-    chest = _box((-0.25, 0.25), (0.2, 0.5), (0.0, 0.35))
-    lid, handle, point, axis, grip = _lid_boxes((-0.25, 0.25), (0.2, 0.5), 0.35)
+    chest = _box((-0.3, 0.3), (0.15, 0.55), (0.0, 0.35))
+    lid, handle, point, axis, grip = _lid_boxes((-0.3, 0.3), (0.15, 0.55), 0.35)
     profile = Profile(((0.0, 0.0), (0.15, 0.0), (0.45, 60 * _DEG), (0.58, 60 * _DEG),
-                       (0.75, 25 * _DEG), (0.82, 25 * _DEG), (0.95, 50 * _DEG), (1.0, 50 * _DEG)))
+                       (0.75, 40 * _DEG), (0.82, 40 * _DEG), (0.95, 55 * _DEG), (1.0, 55 * _DEG)))
     return SceneSpec(
         "lid",
         "the lid of a chest lifted about a horizontal hinge (revolute), lowered, lifted again",
@@ -297,15 +305,14 @@ def _scene_lid() -> SceneSpec:
             PartSpec("lid", (lid, handle), 0, JointSpec("revolute", axis, point, profile),
                      handle=grip),
         ),
-        eye=(0.2, -0.6, 1.05),
-        target=(0.0, 0.35, 0.3),
+        **_camera((0.0, 0.3, 0.4), 0.95, 15.0, 25.0),
         hand_boxes=_HAND,
     )
 
 
 def _cabinet_parts() -> tuple[Box, Box, Box, Box, Box, tuple, tuple, tuple, float]:
-    carcass, drawer, dhandle = _drawer_parts((-0.35, 0.35), (0.0, 0.8), (0.58, 0.76))
-    panel, handle, point, axis, grip = _door_boxes((-0.33, 0.33), (0.04, 0.55))
+    carcass, drawer, dhandle = _drawer_parts((-0.35, 0.35), (0.0, 0.85), (0.56, 0.83))
+    panel, handle, point, axis, grip = _door_boxes((-0.33, 0.33), (0.04, 0.53))
     return carcass, drawer, dhandle, panel, handle, point, axis, grip, dhandle.center[2]
 
 
@@ -326,8 +333,7 @@ def _scene_cabinet() -> SceneSpec:
             PartSpec("door", (panel, handle), 0, JointSpec("revolute", axis, point, door_profile),
                      handle=grip),
         ),
-        eye=(0.45, -0.95, 1.3),
-        target=(0.0, 0.3, 0.4),
+        **_camera((0.0, 0.1, 0.45), 1.15, -20.0, 30.0),
         hand_boxes=_HAND,
     )
 
@@ -338,17 +344,16 @@ def _scene_static() -> SceneSpec:
         "static",
         "the cabinet, nothing moves",
         (PartSpec("static", _ROOM + (carcass, drawer, dhandle, panel, handle)),),
-        eye=(0.45, -0.95, 1.3),
-        target=(0.0, 0.3, 0.4),
+        **_camera((0.0, 0.1, 0.45), 1.15, -20.0, 30.0),
         hand_boxes=_HAND,
     )
 
 
 def _scene_chain() -> SceneSpec:
-    sideboard = _box((-0.5, 0.5), (0.3, 0.7), (0.0, 0.5))
-    body = _box((-0.34, -0.04), (0.36, 0.6), (0.5, 0.64))
-    bhandle = _box((-0.23, -0.15), (0.338, 0.36), (0.555, 0.585))
-    lid, lhandle, point, axis, lgrip = _lid_boxes((-0.34, -0.04), (0.36, 0.6), 0.64, 0.025)
+    sideboard = _box((-0.6, 0.6), (0.3, 0.7), (0.0, 0.45))
+    body = _box((-0.40, 0.0), (0.36, 0.64), (0.45, 0.70))
+    bhandle = _box((-0.24, -0.16), (0.338, 0.36), (0.56, 0.59))
+    lid, lhandle, point, axis, lgrip = _lid_boxes((-0.40, 0.0), (0.36, 0.64), 0.70, 0.03)
     slide = Profile(((0.0, 0.0), (0.1, 0.0), (0.32, 0.25), (0.75, 0.25), (0.92, 0.12),
                      (1.0, 0.12)))
     lift = Profile(((0.0, 0.0), (0.42, 0.0), (0.6, 65 * _DEG), (0.66, 65 * _DEG),
@@ -361,25 +366,24 @@ def _scene_chain() -> SceneSpec:
             PartSpec("static", _ROOM + (sideboard,)),
             PartSpec("box", (body, bhandle), 0,
                      JointSpec("prismatic", (1.0, 0.0, 0.0), None, slide),
-                     handle=(-0.19, 0.338, 0.57)),
+                     handle=(-0.2, 0.338, 0.575)),
             PartSpec("lid", (lid, lhandle), 1, JointSpec("revolute", axis, point, lift),
                      handle=lgrip),
         ),
-        eye=(0.15, -0.6, 1.35),
-        target=(0.0, 0.45, 0.55),
+        **_camera((0.0, 0.45, 0.6), 0.85, 0.0, 35.0),
         hand_boxes=_HAND,
     )
 
 
 def _scene_free() -> SceneSpec:
     table = _box((-0.45, 0.45), (0.2, 0.65), (0.0, 0.45))
-    box = _box((-0.1, 0.1), (0.3, 0.45), (0.45, 0.6))
+    box = _box((-0.15, 0.15), (0.3, 0.55), (0.45, 0.70))
     c = tuple(box.center.tolist())
     motion = PoseProfile(
         c,
-        tx=Profile(((0.0, 0.0), (0.25, 0.0), (0.5, 0.12), (0.7, -0.1), (0.9, 0.05), (1.0, 0.05))),
-        ty=Profile(((0.0, 0.0), (0.3, 0.0), (0.55, -0.1), (0.8, 0.02), (1.0, 0.02))),
-        tz=Profile(((0.0, 0.0), (0.12, 0.0), (0.3, 0.18), (0.6, 0.25), (0.85, 0.12), (1.0, 0.12))),
+        tx=Profile(((0.0, 0.0), (0.25, 0.0), (0.5, 0.1), (0.7, -0.08), (0.9, 0.04), (1.0, 0.04))),
+        ty=Profile(((0.0, 0.0), (0.3, 0.0), (0.55, -0.08), (0.8, 0.02), (1.0, 0.02))),
+        tz=Profile(((0.0, 0.0), (0.12, 0.0), (0.3, 0.1), (0.6, 0.15), (0.85, 0.08), (1.0, 0.08))),
         roll=Profile(((0.0, 0.0), (0.35, 0.0), (0.55, 25 * _DEG), (0.8, -10 * _DEG),
                       (1.0, -10 * _DEG))),
         pitch=Profile(((0.0, 0.0), (0.5, 0.0), (0.7, 20 * _DEG), (0.9, 30 * _DEG),
@@ -393,10 +397,9 @@ def _scene_free() -> SceneSpec:
         (
             PartSpec("static", _ROOM + (table,)),
             PartSpec("box", (box,), 0, JointSpec("disconnected", pose_profile=motion),
-                     handle=(0.0, 0.3, 0.525)),
+                     handle=(0.0, 0.3, 0.575)),
         ),
-        eye=(0.2, -0.8, 1.35),
-        target=(0.0, 0.35, 0.6),
+        **_camera((0.0, 0.42, 0.65), 0.9, 15.0, 30.0),
         hand_boxes=_HAND,
     )
 
