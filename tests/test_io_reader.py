@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from omip_py.cli import main
@@ -216,3 +218,35 @@ def test_info_prints_topics_and_choice(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["info", str(path)]) == 0
     text = capsys.readouterr().out
     assert "run would read" in text and "32x24" in text and "30.00 Hz" in text
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4), st.floats(0.0, 0.2))
+def test_pairer_properties(seed: int, max_shift: int, dup_rate: float) -> None:
+    """Streams shuffled by at most ``max_shift`` places and with repeats: every colour image
+    is paired once with its own depth image, in stamp order."""
+    rng = np.random.default_rng(seed)
+    n = 60
+    stamps = np.arange(n) / 30.0
+
+    def disorder(values: np.ndarray) -> list[float]:
+        keys = np.arange(n) + rng.uniform(0, max_shift, n)
+        out = [float(v) for v in values[np.argsort(keys, kind="stable")]]
+        return [v for v in out for _ in range(2 if rng.random() < dup_rate else 1)]
+
+    events = [("colour", s) for s in disorder(stamps)]
+    depth_events = [("depth", s + 0.002) for s in disorder(stamps)]
+    merged: list[tuple[str, float]] = []
+    while events or depth_events:  # interleave the two streams
+        src = events if (events and (not depth_events or rng.random() < 0.5)) else depth_events
+        merged.append(src.pop(0))
+    pairer = StampPairer(tolerance=0.01, reorder=max_shift + 1)
+    pairs = []
+    for stream, stamp in merged:
+        pairer.push(stream, stamp, stamp)
+        pairs += pairer.pop()
+    pairs += pairer.pop(final=True)
+    assert [p[0] for p in pairs] == sorted(set(p[0] for p in pairs))
+    assert all(abs(d - c - 0.002) < 1e-9 for c, _, d, _ in pairs)
+    assert len(pairs) == n
+    assert sum(pairer.counts.late.values()) == 0

@@ -2,14 +2,15 @@
 
 Messages arrive in log-time order while pairing uses header stamps, which may be out of order or
 repeated. Each stream keeps a sorted buffer; the oldest colour image is paired once ``reorder``
-newer colour images are buffered and the depth stream has moved past it, so memory stays bounded
-by the buffer size whatever the length of the recording.
+newer images of both streams are buffered, so memory stays bounded by the buffer size whatever the
+length of the recording.
 """
 
 from __future__ import annotations
 
 import bisect
 import itertools
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,7 +50,7 @@ class StampPairer:
 
     Args:
         tolerance: the largest stamp difference of a pair (s).
-        reorder: colour items held back so that late arrivals can still be sorted in.
+        reorder: how many places an item may arrive out of stamp order and still be sorted in.
         capacity: the most items a buffer holds before the oldest is forced out.
     """
 
@@ -62,12 +63,15 @@ class StampPairer:
         self._last_in: dict[str, float] = {"colour": -np.inf, "depth": -np.inf}
         self._done: dict[str, float] = {"colour": -np.inf, "depth": -np.inf}
         self._seq = itertools.count()
+        # Stamps recently taken out of each buffer, to tell a repeat from a late arrival.
+        self._recent: dict[str, deque[float]] = {"colour": deque(maxlen=capacity),
+                                                 "depth": deque(maxlen=capacity)}
 
     def push(self, stream: str, stamp: float, item: Any) -> None:
         """Add a colour or depth item (``stream`` is ``"colour"`` or ``"depth"``)."""
         buf = self._buf[stream]
         if stamp <= self._done[stream]:
-            key = "duplicates" if stamp == self._done[stream] else "late"
+            key = "duplicates" if stamp in self._recent[stream] else "late"
             getattr(self.counts, key)[stream] += 1
             return
         i = bisect.bisect_left(buf, (stamp, -1))
@@ -88,13 +92,17 @@ class StampPairer:
             self._drop_depth(0)
         while colour:
             stamp = colour[0][0]
+            # Settled once `reorder` newer images of each stream are in: an image displaced by
+            # fewer places than that can no longer arrive for this stamp.
+            newer_depth = len(depth) - bisect.bisect_right(depth, (stamp + self.tolerance,
+                                                                   np.inf))
             ready = final or len(colour) > self.capacity or (
-                len(colour) > self.reorder and depth and depth[-1][0] > stamp + self.tolerance
-            )
+                len(colour) > self.reorder and newer_depth >= self.reorder)
             if not ready:
                 break
             _, _, item = colour.pop(0)
             self._done["colour"] = stamp
+            self._recent["colour"].append(stamp)
             j = self._nearest(depth, stamp)
             if j is None or abs(depth[j][0] - stamp) > self.tolerance or not self._mutual(
                     colour, depth[j][0], stamp):
@@ -105,12 +113,14 @@ class StampPairer:
                 self._drop_depth(0)
             depth.pop(0)
             self._done["depth"] = d_stamp
+            self._recent["depth"].append(d_stamp)
             out.append((stamp, item, d_stamp, d_item))
         return out
 
     def _drop_depth(self, i: int) -> None:
         stamp = self._buf["depth"].pop(i)[0]
         self._done["depth"] = max(self._done["depth"], stamp)
+        self._recent["depth"].append(stamp)
         self.counts.unpaired["depth"] += 1
 
     @staticmethod
