@@ -247,19 +247,21 @@ def cut(path: Path, fraction: float) -> None:
     path.write_bytes(data[: int(len(data) * fraction)])
 
 
-@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+@pytest.mark.parametrize(("fmt", "compression"), [("ros1", None), ("ros1", "lz4"),
+                                                  ("mcap", None), ("mcap", "zstd")])
 def test_truncated_bag_uses_the_readable_prefix(tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str],
-                                                fmt: str) -> None:
+                                                fmt: str, compression: str | None) -> None:
     path = tmp_path / ("cut.bag" if fmt == "ros1" else "cut")
-    n = 600  # about 3 MB: several chunks, so the cut falls in the middle of the file
-    write_recording(path, iter(frames_for(n)), fmt)
+    n = 600  # about 3 MB in 1 MB chunks, so the cut falls in the middle of the file
+    write_recording(path, iter(frames_for(n)), fmt, bag_compression=compression)
     cut(path if fmt == "ros1" else path / "cut.mcap", 0.6)
     with open_recording(path) as rec:
         frames = list(rec.frames())
         assert not rec.complete
         assert any("truncated" in w for w in rec.warnings)
-    assert 0.5 * n < len(frames) < 0.65 * n
+    # The complete messages of a cut uncompressed chunk are read; a cut compressed chunk is lost.
+    assert (0.5 if compression is None else 0.3) * n < len(frames) < 0.65 * n
     assert np.array_equal(frames[-1].rgb, colour(len(frames) - 1))
     code, out, _ = run_info(capsys, str(path))
     assert code == 0 and "truncated" in out

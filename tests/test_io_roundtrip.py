@@ -107,3 +107,14 @@ def test_writer_refuses_existing_target(tmp_path: Path) -> None:
         write_recording(path, iter(make_frames(2)), "ros1")
     with pytest.raises(ValueError, match="format"):
         write_recording(tmp_path / "x", iter(make_frames(2)), "rosbag3")
+
+
+@pytest.mark.parametrize(("fmt", "compression"), [("ros1", "bz2"), ("ros1", "lz4"),
+                                                  ("mcap", "zstd"), ("sqlite3", "zstd")])
+def test_round_trip_of_compressed_bags(tmp_path: Path, fmt: str, compression: str) -> None:
+    frames = make_frames(6)
+    path = target(tmp_path, fmt)
+    write_recording(path, iter(frames), fmt, bag_compression=compression)
+    with open_recording(path) as rec:
+        read = list(rec.frames())
+    assert_same(frames, read, lossless_rgb=True, depth_tol=5e-4 + 1e-6, stamp_tol=1e-9)

@@ -24,11 +24,17 @@ class BagWriter:
     Args:
         path: the ``.bag`` file (ros1) or the bag folder to create (mcap, sqlite3); must not exist.
         fmt: one of ``BAG_FORMATS``.
+        compression: ``bz2`` or ``lz4`` chunks (ros1), ``zstd`` chunks (mcap) or messages
+            (sqlite3); None for none.
     """
 
-    def __init__(self, path: str | Path, fmt: str) -> None:
+    def __init__(self, path: str | Path, fmt: str, compression: str | None = None) -> None:
         if fmt not in BAG_FORMATS:
             raise ValueError(f"bag format must be one of {BAG_FORMATS}, not {fmt!r}")
+        allowed = ("bz2", "lz4") if fmt == "ros1" else ("zstd",)
+        if compression is not None and compression not in allowed:
+            raise ValueError(f"{fmt} bags compress with {' or '.join(allowed)}, "
+                             f"not {compression!r}")
         self.path = Path(path)
         self.fmt = fmt
         self.ros1 = fmt == "ros1"
@@ -38,11 +44,16 @@ class BagWriter:
             from rosbags.rosbag1 import Writer
 
             self._writer = Writer(self.path)
+            if compression:
+                self._writer.set_compression(Writer.CompressionFormat[compression.upper()])
         else:
-            from rosbags.rosbag2 import StoragePlugin, Writer
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
             plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
             self._writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
+            if compression:
+                mode = CompressionMode.STORAGE if fmt == "mcap" else CompressionMode.MESSAGE
+                self._writer.set_compression(mode, CompressionFormat.ZSTD)
 
     def __enter__(self) -> BagWriter:
         self._writer.open()

@@ -30,7 +30,7 @@ def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
                     compressed: bool = False, rgb_topic: str = "/camera/rgb/image_raw",
                     depth_topic: str = "/camera/depth_registered/image_raw",
                     info_topic: str = "/camera/rgb/camera_info", tf: bool = True,
-                    rgb_format: str = "jpeg") -> None:
+                    rgb_format: str = "jpeg", bag_compression: str | None = None) -> None:
     """Write frames as a recording, streaming (one frame in memory at a time).
 
     In bags each frame gives a CameraInfo on ``info_topic`` and one beside the depth topic, the
@@ -48,6 +48,8 @@ def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
         rgb_topic, depth_topic, info_topic: topic names (bags).
         tf: write camera poses.
         rgb_format: ``jpeg`` or ``png`` for compressed colour.
+        bag_compression: compression of the bag file itself (lossless): ``bz2`` or ``lz4``
+            (ros1), ``zstd`` (mcap, sqlite3); None for none.
 
     Raises:
         ValueError: unknown format.
@@ -68,7 +70,7 @@ def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
         depth_topic = _with_suffix(depth_topic, "compressedDepth")
     depth_base = depth_topic.removesuffix("/compressedDepth")
     depth_info = f"{_parent(depth_base)}/camera_info"
-    with BagWriter(path, fmt) as bag:
+    with BagWriter(path, fmt, bag_compression) as bag:
         store = bag.store
         for frame in frames:
             t = frame.stamp
