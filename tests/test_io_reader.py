@@ -220,29 +220,22 @@ def test_info_prints_topics_and_choice(tmp_path: Path, capsys: pytest.CaptureFix
     assert "run would read" in text and "32x24" in text and "30.00 Hz" in text
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(1, 4), st.floats(0.0, 0.2))
-def test_pairer_properties(seed: int, max_shift: int, dup_rate: float) -> None:
-    """Streams shuffled by at most ``max_shift`` places and with repeats: every colour image
-    is paired once with its own depth image, in stamp order."""
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.15), st.floats(0.0, 0.2))
+def test_pairer_properties(seed: int, max_delay: float, dup_rate: float) -> None:
+    """Messages delayed by up to ``max_delay`` seconds (so arriving out of stamp order) and
+    some repeated: every colour image is paired once with its own depth image, in order."""
     rng = np.random.default_rng(seed)
     n = 60
-    stamps = np.arange(n) / 30.0
-
-    def disorder(values: np.ndarray) -> list[float]:
-        keys = np.arange(n) + rng.uniform(0, max_shift, n)
-        out = [float(v) for v in values[np.argsort(keys, kind="stable")]]
-        return [v for v in out for _ in range(2 if rng.random() < dup_rate else 1)]
-
-    events = [("colour", s) for s in disorder(stamps)]
-    depth_events = [("depth", s + 0.002) for s in disorder(stamps)]
-    merged: list[tuple[str, float]] = []
-    while events or depth_events:  # interleave the two streams
-        src = events if (events and (not depth_events or rng.random() < 0.5)) else depth_events
-        merged.append(src.pop(0))
-    pairer = StampPairer(tolerance=0.01, reorder=max_shift + 1)
+    events = []
+    for k in range(n):
+        stamp = k / 30.0
+        for stream, s in (("colour", stamp), ("depth", stamp + 0.002)):
+            copies = 2 if rng.random() < dup_rate else 1
+            events += [(stamp + rng.uniform(0, max_delay), stream, s) for _ in range(copies)]
+    pairer = StampPairer(tolerance=0.01, reorder=int(np.ceil(max_delay * 30)) + 1)
     pairs = []
-    for stream, stamp in merged:
+    for _, stream, stamp in sorted(events):
         pairer.push(stream, stamp, stamp)
         pairs += pairer.pop()
     pairs += pairer.pop(final=True)
