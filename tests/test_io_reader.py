@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from omip_py.cli import main
@@ -216,3 +218,28 @@ def test_info_prints_topics_and_choice(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["info", str(path)]) == 0
     text = capsys.readouterr().out
     assert "run would read" in text and "32x24" in text and "30.00 Hz" in text
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.15), st.floats(0.0, 0.2))
+def test_pairer_properties(seed: int, max_delay: float, dup_rate: float) -> None:
+    """Messages delayed by up to ``max_delay`` seconds (so arriving out of stamp order) and
+    some repeated: every colour image is paired once with its own depth image, in order."""
+    rng = np.random.default_rng(seed)
+    n = 60
+    events = []
+    for k in range(n):
+        stamp = k / 30.0
+        for stream, s in (("colour", stamp), ("depth", stamp + 0.002)):
+            copies = 2 if rng.random() < dup_rate else 1
+            events += [(stamp + rng.uniform(0, max_delay), stream, s) for _ in range(copies)]
+    pairer = StampPairer(tolerance=0.01, reorder=int(np.ceil(max_delay * 30)) + 1)
+    pairs = []
+    for _, stream, stamp in sorted(events):
+        pairer.push(stream, stamp, stamp)
+        pairs += pairer.pop()
+    pairs += pairer.pop(final=True)
+    assert [p[0] for p in pairs] == sorted(set(p[0] for p in pairs))
+    assert all(abs(d - c - 0.002) < 1e-9 for c, _, d, _ in pairs)
+    assert len(pairs) == n
+    assert sum(pairer.counts.late.values()) == 0
