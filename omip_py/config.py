@@ -263,8 +263,16 @@ class AvpedConfig:
     f = 525 px), plus ``noise_floor_m``."""
     noise_floor_m: float = 1e-3
     """Tracking noise added to every point's sigma whatever its depth (m)."""
+    adapt_noise: bool = True
+    """Measure the distance noise online and widen the dead-band when it exceeds the model (not
+    in the paper)."""
     warmup_frames: int = 10
     """Frames a new point is averaged before its pairs start to accumulate (not in the paper)."""
+    inherit_frames: int = 0
+    """When positive, a new point's inherited row (eq. 13) fades out linearly over its first
+    frames, leaving its own accumulation (not in the paper); 0 keeps it for good, as the paper.
+    Fading over 30 frames lost every part of the synthetic scenes whose points were all replaced
+    after the part had stopped (1 segment instead of 2 on drawer, door and lid at 1 % loss)."""
     init_neighbours: int = 8
     """Nearest existing points whose rows initialise a new point's row (eq. 13)."""
     min_segment_points: int = 10

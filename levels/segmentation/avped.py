@@ -48,14 +48,17 @@ with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; 
 from __future__ import annotations
 
 import numpy as np
-from omip_py.levels.segmentation.base import Segmentation
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
 from omip_py.config import AvpedConfig
+from omip_py.levels.segmentation.base import Segmentation
 
 __all__ = ["AvpedSegmenter", "pairwise_distances"]
+
+_NOISE_POINTS = 48
+"""Points whose pairwise distances measure the noise scale, each frame."""
 
 _DENSE_EIG_MAX = 64
 """Sub-graphs up to this size are solved densely (cheaper than ARPACK set-up)."""
@@ -80,6 +83,12 @@ def pairwise_distances(X: np.ndarray) -> np.ndarray:
     np.sqrt(D2, out=D2)
     np.fill_diagonal(D2, 0.0)
     return D2
+
+
+def _positions_of(ids: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """Indices into ``ids`` of the ``wanted`` ids (all present)."""
+    order = np.argsort(ids)
+    return order[np.searchsorted(ids, wanted, sorter=order)]
 
 
 def _squared_distances(Z: np.ndarray) -> np.ndarray:
@@ -267,6 +276,7 @@ class AvpedSegmenter:
         self._ids = np.zeros(0, dtype=np.int64)
         self._X = np.zeros((0, 3))
         self._A = np.zeros((0, 0))
+        self._inh = np.zeros((0, 0))
         self._avg = np.zeros((0, 0))
         self._ref = np.zeros((0, 0))
         self._age = np.zeros(0, dtype=np.int64)
@@ -275,6 +285,11 @@ class AvpedSegmenter:
         self._version = 0
         self._segmented_version = -1
         self._segmentation: Segmentation | None = None
+        self.noise_scale = 1.0
+        """Measured over modelled distance noise (averaged over frames); the dead-band is widened
+        by it when above 1."""
+        self._noise_frames = 0
+        self._history: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self.last_gamma = float("nan")
         """RBF width gamma of the last clustering."""
         self.last_rank = 0
@@ -283,8 +298,9 @@ class AvpedSegmenter:
     # ------------------------------------------------------------------ accumulation
     @property
     def avped(self) -> np.ndarray:
-        """The AVPED matrix (N, N) of the points of the last update, in their order."""
-        return self._A
+        """The AVPED matrix (N, N) of the points of the last update, in their order (young
+        points' inherited rows included)."""
+        return self._effective(self._A, self._inh, self._age)
 
     @property
     def ids(self) -> np.ndarray:
@@ -324,6 +340,9 @@ class AvpedSegmenter:
         cfg = self.config
         D = pairwise_distances(X)
         lam = cfg.smoothing
+        if cfg.adapt_noise:
+            self._adapt_noise_scale(ids, X, sxy, sz)
+        band = self._band(X, D, sxy, sz)
         avg = self._avg
         avg *= 1.0 - lam
         avg += lam * D
@@ -332,7 +351,6 @@ class AvpedSegmenter:
             self._ref[young, :] = avg[young, :]
             self._ref[:, young] = avg[:, young]
         # Play operator: the reference follows the averaged distance only out of the dead-band.
-        band = self._band(X, D, sxy, sz)
         lo = avg - band
         band += avg
         ref = self._ref
@@ -345,6 +363,41 @@ class AvpedSegmenter:
         self._ref = new_ref
         self._X = X
         self._age += 1
+
+    def _adapt_noise_scale(self, ids: np.ndarray, X: np.ndarray, sxy: np.ndarray,
+                           sz: np.ndarray) -> None:
+        """Track the ratio of the measured to the modelled distance noise.
+
+        On pairs among a subset of points seen in the last three frames, the second difference of
+        the distance, d_t - 2 d_(t-1) + d_(t-2), is white noise of variance 6 sigma_ij^2 (smooth
+        motion adds its small acceleration only); divided by the modelled sqrt(6) sigma_ij it is
+        |N(0, s^2)| when the model is off by s, and its median (0.6745 s) gives s. Averaged over
+        frames.
+        """
+        hist = self._history
+        hist.append((ids, X, sxy, sz))
+        if len(hist) > 3:
+            hist.pop(0)
+        if len(hist) < 3:
+            return
+        (i0, X0, _, _), (i1, X1, _, _), (i2, X2, sxy2, sz2) = hist
+        common = np.intersect1d(np.intersect1d(i0, i1, assume_unique=True), i2,
+                                assume_unique=True)
+        if common.size < 8:
+            return
+        common = common[:: max(1, common.size // _NOISE_POINTS)][:_NOISE_POINTS]
+        pts = []
+        for ii, XX in ((i0, X0), (i1, X1), (i2, X2)):
+            pts.append(XX[_positions_of(ii, common)])
+        d = [pairwise_distances(P) for P in pts]
+        second = np.abs(d[2] - 2.0 * d[1] + d[0])
+        rows = _positions_of(i2, common)
+        sigma = self._band_sigma(pts[2], d[2], sxy2[rows], sz2[rows])
+        iu = np.triu_indices(common.size, 1)
+        ratio = second[iu] / (np.sqrt(6.0) * sigma[iu])
+        s = float(np.median(ratio)) / 0.6745
+        self.noise_scale = s if self._noise_frames == 0 else 0.9 * self.noise_scale + 0.1 * s
+        self._noise_frames += 1
 
     def _point_sigma(
         self, X: np.ndarray, noise_std: np.ndarray | None
@@ -362,17 +415,14 @@ class AvpedSegmenter:
         sz = np.sqrt((cfg.depth_noise * z**2) ** 2 + floor2)
         return sxy, sz
 
-    def _band(
+    def _band_sigma(
         self, X: np.ndarray, D: np.ndarray, sxy: np.ndarray, sz: np.ndarray
     ) -> np.ndarray:
-        """Dead-band half-width (N, N) of each pair's averaged distance.
+        """Modelled standard deviation (N, N) of each pair's distance in one frame.
 
         The noise of d_ij is the noise of both points projected on the pair's direction u:
         var = sum over i, j of sxy^2 (1 - u_z^2) + sz^2 u_z^2.
         """
-        cfg = self.config
-        lam = cfg.smoothing
-        scale = cfg.deadband_sigmas * np.sqrt(2.0 * lam / (2.0 - lam))
         lat2 = sxy**2
         var = np.add.outer(lat2, lat2)
         if not np.array_equal(sxy, sz):
@@ -385,8 +435,22 @@ class AvpedSegmenter:
             uz2 *= np.add.outer(extra, extra)
             var += uz2
         np.sqrt(var, out=var)
-        var *= scale
         return var
+
+    def _band(
+        self, X: np.ndarray, D: np.ndarray, sxy: np.ndarray, sz: np.ndarray
+    ) -> np.ndarray:
+        """Dead-band half-width (N, N) of each pair's averaged distance: ``deadband_sigmas``
+        standard deviations of the change of the averaged distance, widened by the measured
+        noise scale when above 1."""
+        cfg = self.config
+        lam = cfg.smoothing
+        scale = cfg.deadband_sigmas * np.sqrt(2.0 * lam / (2.0 - lam))
+        if cfg.adapt_noise:
+            scale *= max(1.0, self.noise_scale)
+        band = self._band_sigma(X, D, sxy, sz)
+        band *= scale
+        return band
 
     def _reindex(self, ids: np.ndarray, X: np.ndarray) -> None:
         """Reorder the state to the order of ``ids``, dropping lost and adding new points."""
@@ -396,6 +460,7 @@ class AvpedSegmenter:
                                              return_indices=True)
         n = ids.size
         A = np.zeros((n, n))
+        inh = np.zeros((n, n))
         avg = np.zeros((n, n))
         ref = np.zeros((n, n))
         age = np.zeros(n, dtype=np.int64)
@@ -403,6 +468,7 @@ class AvpedSegmenter:
         kept = np.ix_(new_pos, new_pos)
         src = np.ix_(old_pos, old_pos)
         A[kept] = self._A[src]
+        inh[kept] = self._inh[src]
         avg[kept] = self._avg[src]
         ref[kept] = self._ref[src]
         age[new_pos] = self._age[old_pos]
@@ -415,19 +481,40 @@ class AvpedSegmenter:
             ref[fresh, :] = D
             ref[:, fresh] = D.T
             if new_pos.size:
-                self._init_new_rows(A, labels, fresh, new_pos, D[:, new_pos])
+                effective = self._effective(A, inh, age)
+                self._init_new_rows(effective, inh, labels, fresh, new_pos, D[:, new_pos])
         self._ids = ids.copy()
-        self._A, self._avg, self._ref, self._age, self._labels = A, avg, ref, age, labels
+        self._A, self._inh, self._avg, self._ref = A, inh, avg, ref
+        self._age, self._labels = age, labels
+
+    def _effective(self, A: np.ndarray, inh: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """Own accumulation plus the inherited rows of young points, fading over their first
+        ``inherit_frames`` frames."""
+        K = self.config.inherit_frames
+        if K <= 0:
+            return A + inh
+        young = age < K
+        if not young.any():
+            return A
+        fade = np.clip(1.0 - age / max(K, 1), 0.0, 1.0)
+        out = A.copy()
+        y = np.flatnonzero(young)
+        pair_fade = np.minimum(fade[y][:, None], fade[None, :])
+        out[y, :] += inh[y, :] * pair_fade
+        out[:, y] = out[y, :].T
+        return out
 
     def _init_new_rows(
         self,
         A: np.ndarray,
+        inh: np.ndarray,
         labels: np.ndarray,
         fresh: np.ndarray,
         kept: np.ndarray,
         dist: np.ndarray,
     ) -> None:
-        """Eq. 13: a new point's AVPED row (and label) from its nearest kept neighbours."""
+        """Eq. 13: a new point's inherited AVPED row (into ``inh``) and label from its nearest
+        kept neighbours' rows in the effective AVPED ``A``."""
         cfg = self.config
         k = min(cfg.init_neighbours, kept.size)
         nbr = np.argsort(dist, axis=1)[:, :k]
@@ -441,10 +528,10 @@ class AvpedSegmenter:
         M = np.zeros((fresh.size, A.shape[0]))
         np.add.at(M, (np.repeat(np.arange(fresh.size), k), rows.ravel()), w.ravel())
         new_rows = M @ A
-        A[fresh, :] = new_rows
-        A[:, fresh] = new_rows.T
-        A[np.ix_(fresh, fresh)] = M @ A @ M.T
-        A[fresh, fresh] = 0.0
+        inh[fresh, :] = new_rows
+        inh[:, fresh] = new_rows.T
+        inh[np.ix_(fresh, fresh)] = new_rows @ M.T
+        inh[fresh, fresh] = 0.0
         nbr_labels = labels[rows]
         for r, i in enumerate(fresh):
             valid = nbr_labels[r] >= 0
@@ -481,7 +568,7 @@ class AvpedSegmenter:
 
     def _cluster(self) -> np.ndarray:
         cfg = self.config
-        A = self._A
+        A = self.avped
         n = A.shape[0]
         prior = self._labels
         present = np.unique(prior[prior >= 0])
@@ -497,6 +584,7 @@ class AvpedSegmenter:
             lead = np.flatnonzero(pos)[:rank]
             self.last_rank = lead.size
             self._A = self._fold_back(vecs[:, lead], vals[lead])
+            self._inh = np.zeros_like(self._A)
 
         if present.size == 0:
             labels = np.full(n, self._first_label(), dtype=np.int64)
@@ -629,7 +717,7 @@ class AvpedSegmenter:
         cfg = self.config
         member = (seg.labels[:, None] == groups[None, :]).astype(np.float64)
         count = member.sum(axis=0)
-        avped = (member.T @ self._A @ member) / np.outer(count, count)
+        avped = (member.T @ self.avped @ member) / np.outer(count, count)
         emb = _biharmonic_embedding(self._X, cfg.biharmonic_neighbours, cfg.biharmonic_modes)
         centres = (member.T @ emb) / count[:, None]
         bih = np.sqrt(_squared_distances(centres))

@@ -35,12 +35,16 @@ class DelaunaySegmenter:
     Args:
         threshold_m: standard deviation of an edge's 3D length (m) from which the edge is
             non-rigid (the paper uses 20 mm on Kinect data).
+        min_history: frames both ends of an edge must have been seen together for its deviation
+            to be judged; younger edges (a replaced track) do not link components, or a new point
+            with a std of 0 over one frame would join every part it touches.
     """
 
-    def __init__(self, threshold_m: float = 0.02) -> None:
+    def __init__(self, threshold_m: float = 0.02, min_history: int = 10) -> None:
         if threshold_m <= 0:
             raise ValueError(f"threshold_m must be positive, got {threshold_m}")
         self.threshold_m = threshold_m
+        self.min_history = min_history
         self._ids = np.zeros(0, dtype=np.int64)
         self._X = np.zeros((0, 3))
         self._uv: np.ndarray | None = None
@@ -145,9 +149,20 @@ class DelaunaySegmenter:
             return Segmentation(ids=self._ids.copy(), labels=np.zeros(0, dtype=np.int64),
                                 n_segments=0)
         e, std = self.edge_std()
-        rigid = e[std < self.threshold_m]
+        history = np.minimum(self._age[e[:, 0]], self._age[e[:, 1]])
+        known = history >= self.min_history
+        rigid = e[known & (std < self.threshold_m)]
         G = coo_matrix((np.ones(len(rigid)), (rigid[:, 0], rigid[:, 1])), shape=(n, n))
         _, comp = connected_components(G, directed=False)
+        # A point without any edge old enough to judge joins the neighbour it varies least with.
+        judged = np.zeros(n, dtype=bool)
+        judged[e[known].ravel()] = True
+        for i in np.flatnonzero(~judged).tolist():
+            touching = np.flatnonzero((e[:, 0] == i) | (e[:, 1] == i))
+            touching = touching[judged[e[touching].sum(axis=1) - i]]
+            if touching.size:
+                k = touching[np.argmin(std[touching])]
+                comp[i] = comp[e[k, 0] + e[k, 1] - i]
         labels = self._match(comp)
         self._labels = labels
         return Segmentation(ids=self._ids.copy(), labels=labels.copy(),
