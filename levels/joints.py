@@ -25,6 +25,7 @@ identity (body poses are the identity at their first frame).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -79,6 +80,7 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         outlier_prob=config.outlier_prob,
         outlier_scale=config.outlier_scale,
         reinit_rejections=config.reinit_rejections,
+        curvature_sigmas=config.curvature_sigmas,
         jump_prob=config.jump_prob,
         jump_lin=config.jump_lin_m,
         jump_ang=np.deg2rad(config.jump_ang_deg),
@@ -100,9 +102,6 @@ class _Pair:
     history: list[Measurement] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)  # T_p_c(t) (4, 4) per measurement
     pose_covs: list[np.ndarray] = field(default_factory=list)  # (6, 6) per measurement
-    ranges: dict[str, list[float]] = field(
-        default_factory=lambda: {"prismatic": [0.0, 0.0], "revolute": [0.0, 0.0]}
-    )
     last_stamp: float | None = None
     last_frame: int = -1
     probabilities: dict[str, float] = field(default_factory=dict)
@@ -242,9 +241,6 @@ class JointLevel:
                 born.append((name, True))
             elif f.initialized and not was_initialized:
                 born.append((name, False))
-            if name in pair.ranges and f.initialized:
-                rng = pair.ranges[name]
-                rng[0], rng[1] = min(rng[0], f.value), max(rng[1], f.value)
         for name, ll in lls.items():
             penalty = self.config.occam_nats * _N_PARAMS[name]
             pair.scores[name] = lam * pair.scores[name] + ll - penalty
@@ -274,11 +270,18 @@ class JointLevel:
     def _eligible(self, pair: _Pair, name: str, m: Measurement) -> bool:
         """Whether a joint's observed range is clearly above the noise (see module docstring)."""
         cfg = self.config
-        lo, hi = pair.ranges[name]
+        lo, hi = pair.filters[name].value_range
         span = hi - lo
         if name == "prismatic":
             sp = float(np.sqrt(np.trace(m.R[-3:, -3:]) / 3.0))
-            return span >= max(cfg.min_travel_m, cfg.eligible_sigmas * sp)
+            if span < max(cfg.min_travel_m, cfg.eligible_sigmas * sp):
+                return False
+            if self.kind == "pose":
+                # A slide does not rotate: clear evidence of rotation rules it out.
+                sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
+                angle = np.median([se3.rotation_angle(h.D) for h in pair.history[-5:]])
+                return bool(angle < cfg.eligible_sigmas * sr)
+            return True
         if self.kind == "pose":
             sr = float(np.sqrt(np.trace(m.R[:3, :3]) / 3.0))
             return span >= max(np.deg2rad(cfg.min_angle_deg), cfg.eligible_sigmas * sr)
@@ -337,7 +340,7 @@ class JointLevel:
         f = pair.filters[jtype]
         axis = R_c0_p @ f.axis  # type: ignore[attr-defined]
         value, rate = f.value, f.rate
-        lo, hi = pair.ranges[jtype]
+        lo, hi = f.value_range
         if value < 0:
             axis, value, rate, lo, hi = -axis, -value, -rate, -hi, -lo
         axis_std = float(np.rad2deg(f.axis_std()))  # type: ignore[attr-defined]
@@ -645,6 +648,10 @@ def estimate_track(
     """
     config = config or JointsConfig()
     refine = config.refine if refine is None else refine
+    # A track carries no covariance: its noise is estimated from the track, above its own floor.
+    config = dataclasses.replace(
+        config, rot_floor_deg=config.track_rot_floor_deg, pos_floor_m=config.track_pos_floor_m
+    )
     track = np.asarray(track, dtype=float)
     if track.ndim != 2 or track.shape[1] not in (3, 7):
         raise InputError(f"a pose track has 3 or 7 columns per pose, got shape {track.shape}")

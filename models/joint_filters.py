@@ -87,6 +87,8 @@ class FilterSettings:
         jump_prob: weight of the jump component of the likelihood (a sudden change of the joint
             value, or of the free motion's pose, between sparse or jerky samples).
         jump_lin: std of a translation jump (m); jump_ang: of a rotation jump (rad).
+        curvature_sigmas: with positions only, a circle is fitted once it beats a line by this
+            many sigmas.
     """
 
     kind: str = "pose"
@@ -102,6 +104,7 @@ class FilterSettings:
     outlier_prob: float = 0.03
     outlier_scale: float = 10.0
     reinit_rejections: int = 6
+    curvature_sigmas: float = 3.0
     jump_prob: float = 0.02
     jump_lin: float = 0.2
     jump_ang: float = 0.5
@@ -209,6 +212,8 @@ class JointFilter:
             uninitialised joint filter is the rigid model and ``correct`` returns None.
         n_rejected: consecutive measurements rejected as outliers.
         n_restarts: restarts after runs of rejected measurements.
+        value_range: [min, max] of the joint value since the filter's geometry was last fitted
+            (the swept angle or travel that model selection weighs).
         T_ref: the filter's estimate of the reference relative pose (4, 4).
         ekf: the filterpy ExtendedKalmanFilter (None before initialisation).
     """
@@ -232,6 +237,7 @@ class JointFilter:
         self.n_rejected = 0
         self.n_restarts = 0
         self.ekf: ExtendedKalmanFilter | None = None
+        self.value_range = [0.0, 0.0]
 
     @property
     def x_ref(self) -> np.ndarray:
@@ -249,6 +255,13 @@ class JointFilter:
         self.T_ref = self.T_ref0.copy()
         self.ekf = ekf
         self.initialized = True
+        self.value_range = [min(0.0, self.value), max(0.0, self.value)]
+
+    def _extend_range(self, values: np.ndarray | float) -> None:
+        self.value_range = [
+            min(self.value_range[0], float(np.min(values))),
+            max(self.value_range[1], float(np.max(values))),
+        ]
 
     # -- per frame -------------------------------------------------------------------------
     def predict(self, dt: float) -> None:
@@ -306,6 +319,8 @@ class JointFilter:
                 self.n_rejected = 0
                 self._restart(m, history)
         self._after_correct(m, history)
+        if self.initialized:
+            self._extend_range(self.value)
         return ll
 
     # -- hooks -----------------------------------------------------------------------------
@@ -447,11 +462,12 @@ class PrismaticFilter(JointFilter):
             np.diag([ang_std**2, ang_std**2, sp**2, (2.0 * sp / dt) ** 2]),
         )
         self._fit_travel = self._travel(m)
+        self._extend_range(pts @ a)
 
     def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
         # An axis from the first few centimetres is rough: refit the line over the whole
         # history whenever the travel has doubled (a handful of times per motion).
-        if self._travel(m) > 2.0 * self._fit_travel:
+        if min(self._travel(h) for h in history[-2:]) > 2.0 * self._fit_travel:
             self._try_initialize(m, history)
 
     def _model_transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -565,7 +581,14 @@ class RevoluteFilter(JointFilter):
             return
         x0 = self.T_ref0[:3, 3]
         pts = np.vstack([x0, np.array([h.x for h in history])])
-        n, centre, r, ang, _ = fit_circle(pts)
+        sp = _position_noise(m.R)
+        _, _, line_rms = fit_line(pts)
+        n, centre, r, ang, circle_rms = fit_circle(pts)
+        # A circle's centre is only defined once the path curves beyond the noise: the fit's
+        # gain over a line must be significant (an F-test-like criterion on the residuals).
+        gain = len(pts) * (line_rms**2 - circle_rms**2) / sp**2
+        if gain < self.settings.curvature_sigmas**2:
+            return
         p = nearest_point_on_line(centre, n, x0)
         theta = float(ang[-1])
         dt = _frame_dt(history)
@@ -576,6 +599,7 @@ class RevoluteFilter(JointFilter):
         pt_std = float(np.clip(4.0 * sp / span, 0.005, 2.0))
         self._start(n, p, theta, rate, ang_std, pt_std, sp / max(r, 1e-3), dt)
         self._fit_travel = travel
+        self._extend_range(ang)
 
     def _start(
         self,
@@ -630,7 +654,7 @@ class RevoluteFilter(JointFilter):
         x[:4] = 0.0
 
     def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
-        if not self.pose and self._travel(m) > 2.0 * self._fit_travel:
+        if not self.pose and min(self._travel(h) for h in history[-2:]) > 2.0 * self._fit_travel:
             self._initialize_from_positions(m, history)
 
     def _jump_covariance(self) -> np.ndarray | None:

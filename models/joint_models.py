@@ -264,6 +264,14 @@ def _circle(points: np.ndarray, all_points: np.ndarray):
     sol, *_ = np.linalg.lstsq(A, u**2 + v**2, rcond=None)
     cu, cv, k = sol
     r = float(np.sqrt(max(k + cu**2 + cv**2, 1e-12)))
+    # The algebraic (Kasa) fit shrinks short noisy arcs; a few Gauss-Newton steps on the
+    # geometric distances remove that bias.
+    for _ in range(5):
+        du, dv = u - cu, v - cv
+        rho = np.hypot(du, dv) + 1e-12
+        J = np.stack([-du / rho, -dv / rho, -np.ones_like(u)], axis=1)
+        step, *_ = np.linalg.lstsq(J, -(rho - r), rcond=None)
+        cu, cv, r = cu + step[0], cv + step[1], abs(r + step[2])
     centre = m + cu * e1 + cv * e2
     Y = all_points - m
     ang = np.unwrap(np.arctan2(Y @ e2 - cv, Y @ e1 - cu))

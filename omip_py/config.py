@@ -127,6 +127,9 @@ class JointsConfig:
     """... and above this translation (m)."""
     min_init_angle_deg: float = 3.0
     """... and, for a revolute filter on relative poses, above this rotation (deg)."""
+    curvature_sigmas: float = 3.0
+    """With positions only, a revolute filter starts once a circle fits the path better than a
+    line by this many noise sigmas (before that its centre is undefined)."""
     reinit_rejections: int = 6
     """A joint filter that rejects this many measurements in a row as outliers restarts."""
     restart_margin_nats: float = 3.0
@@ -157,6 +160,11 @@ class JointsConfig:
     """A model not yet eligible scores at most this far below the best simpler model."""
     tree_tie_nats: float = 0.5
     """Edge costs within this of each other are ties, resolved towards the shallower tree."""
+    track_rot_floor_deg: float = 1.0
+    """``rot_floor_deg`` for pose tracks, whose noise is estimated from the track itself (the
+    larger of the two is used)."""
+    track_pos_floor_m: float = 0.003
+    """``pos_floor_m`` for pose tracks (see ``track_rot_floor_deg``)."""
     track_rate_hz: float = 30.0
     """Frame rate assumed for pose tracks without timestamps."""
     refine_huber_k: float = 1.345
