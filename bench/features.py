@@ -30,10 +30,10 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-from omip_py.levels.features import FeatureTracker  # noqa: E402
 
 from omip_py.config import FeaturesConfig  # noqa: E402
 from omip_py.estimator import FeaturePrediction, Frame  # noqa: E402
+from omip_py.levels.features import FeatureTracker  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,8 +130,10 @@ def main() -> None:
         frames = list(scene_frames(args.source, args.frames))
     h, w = frames[0].depth.shape
     print(f"source {args.source}: {len(frames)} frames {w}x{h}, cv2 threads 1")
-    print(f"{'features':>8} {'tracker ms (mean/med)':>22} {'bare ms (mean/med)':>20} "
-          f"{'ratio':>6} {'alive':>6} {'off-pred':>8}")
+    print(
+        f"{'features':>8} {'tracker ms (mean/med)':>22} {'bare ms (mean/med)':>20} "
+        f"{'ratio':>6} {'alive':>6} {'off-pred':>8}"
+    )
     for n, min_distance in ((300, 8.0), (2000, 5.0)):
         r = run(frames, FeaturesConfig(max_features=n, min_distance_px=min_distance))
         print(

@@ -50,8 +50,6 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("quality_level must be in (0, 1)")
     if config.depth_min_m >= config.depth_max_m:
         problems.append("depth_min_m must be below depth_max_m")
-    if config.candidate_factor < 1:
-        problems.append("candidate_factor must be >= 1")
     if problems:
         raise ConfigError("[features] " + "; ".join(problems))
 
@@ -192,7 +190,8 @@ class FeatureTracker:
         reference: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Check tracked pixels against the frame: inside the image and on the trackable mask,
-        a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m``.
+        a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m`` (or the
+        depth noise, ``jump_noise_sigmas``, where that is larger).
 
         Returns:
             the pixels (N, 2) (zeros where non-finite), their 3D points (N, 3) and ``ok`` (N,)
@@ -210,7 +209,8 @@ class FeatureTracker:
         z, z_ok = robust_depth(frame.depth, found, c)
         ok &= z_ok
         points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
-        ok &= np.linalg.norm(points - reference, axis=1) <= c.max_jump_m
+        noise = c.jump_noise_sigmas * math.sqrt(2.0) * c.depth_noise_coeff * points[:, 2] ** 2
+        ok &= np.linalg.norm(points - reference, axis=1) <= np.maximum(c.max_jump_m, noise)
         return found, points, ok
 
     def _track(
@@ -319,6 +319,14 @@ class FeatureTracker:
         if free <= 0 or (free < min_free and pixels.shape[0] > 0):
             return empty
         det_mask = mask
+        if c.detect_margin_px > 0:
+            side = 2 * c.detect_margin_px + 1
+            det_mask = cv2.erode(
+                mask,
+                np.ones((side, side), np.uint8),
+                borderType=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            )
         if pixels.shape[0]:
             h, w = mask.shape
             taken = np.zeros_like(mask)
@@ -329,10 +337,10 @@ class FeatureTracker:
             # pixels from every existing feature.
             d = int(math.ceil(c.min_distance_px))
             taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
-            det_mask = cv2.bitwise_and(mask, cv2.bitwise_not(taken))
+            det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
         corners = cv2.goodFeaturesToTrack(
             grey,
-            maxCorners=int(math.ceil(c.candidate_factor * free)),
+            maxCorners=0,  # all: strength order would fill every slot on the busiest texture
             qualityLevel=c.quality_level,
             minDistance=c.min_distance_px,
             mask=det_mask,

@@ -27,7 +27,8 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
 
     A pixel is on a depth edge when the depth range (max - min) of its 3x3 neighbourhood exceeds
     ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2`` (a multiple of the depth
-    noise); an invalid neighbour makes an edge too. Edges and invalid pixels are dilated by
+    noise); isolated invalid pixels (sensor dropouts) are filled from their neighbours first,
+    and the boundary of a wider hole is an edge. Edges and holes are dilated by
     ``depth_edge_dilate_px`` (a square).
 
     Args:
@@ -39,13 +40,19 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     """
     # OpenCV calls instead of numpy expressions: this runs on every pixel of every frame.
     valid = cv2.inRange(depth, config.depth_min_m, config.depth_max_m)  # NaN fails the range
-    # Invalid pixels as 0 make every valid/invalid boundary a large jump, i.e. an edge.
     z = np.zeros_like(depth, dtype=np.float32)
     cv2.copyTo(depth.astype(np.float32, copy=False), valid, z)
-    z_range = cv2.morphologyEx(z, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    # Structured-light sensors drop scattered single pixels (2 % of a frame, changing every
+    # frame): fill each from its largest valid 3x3 neighbour so that only holes wider than 3x3
+    # count as invalid. Masking every dropout (dilated) would leave a third of the image.
+    kernel3 = np.ones((3, 3), np.uint8)
+    cv2.copyTo(cv2.dilate(z, kernel3), cv2.bitwise_not(valid), z)
+    filled = cv2.compare(z, 0.0, cv2.CMP_GT)
+    # Unfilled pixels are 0, so every boundary of a wide hole is a large jump, i.e. an edge.
+    z_range = cv2.morphologyEx(z, cv2.MORPH_GRADIENT, kernel3)
     noise_scale = config.depth_edge_sigmas * config.depth_noise_coeff
     excess = cv2.addWeighted(z_range, 1.0, cv2.multiply(z, z), -noise_scale, 0.0)
-    good = cv2.bitwise_and(cv2.compare(excess, config.depth_edge_abs_m, cv2.CMP_LE), valid)
+    good = cv2.bitwise_and(cv2.compare(excess, config.depth_edge_abs_m, cv2.CMP_LE), filled)
     r = int(config.depth_edge_dilate_px)
     if r > 0:
         # A square (separable, hence cheap) rather than a disk.
@@ -70,7 +77,8 @@ def robust_depth(
     """Median of the valid depths in a small window around each pixel.
 
     A window is rejected when fewer than ``depth_min_valid_fraction`` of its pixels are valid or
-    when its valid depths straddle a depth edge (range above the edge threshold).
+    when its valid depths straddle a depth edge: fewer than ``depth_inlier_fraction`` of them
+    within the edge threshold of the median.
 
     Args:
         depth: (H, W) float32 metres, NaN where invalid.
@@ -101,10 +109,12 @@ def robust_depth(
     hi = np.clip(count // 2, 0, None)
     idx = np.arange(n)
     z = 0.5 * (srt[idx, lo] + srt[idx, hi])
-    spread = srt[idx, np.clip(count - 1, 0, None)] - srt[idx, 0]
-    limit = edge_threshold(z, config)
+    # A slanted surface spreads the window's depths evenly about the median; an edge puts a
+    # second population far from it.
+    near = np.abs(win - z[:, None]) <= edge_threshold(z, config)[:, None]
+    inliers = near.sum(axis=1)
     ok = (count >= config.depth_min_valid_fraction * win.shape[1]) & (count > 0)
-    ok &= spread <= limit
+    ok &= inliers >= config.depth_inlier_fraction * count
     z = np.where(ok, z, np.nan)
     return z, ok
 

@@ -28,17 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from omip_py.levels.joints_tree import kinematic_tree
-from omip_py.models import se3
-from omip_py.models.joint_filters import (
-    FilterSettings,
-    JointFilter,
-    Measurement,
-    PrismaticFilter,
-    RevoluteFilter,
-    make_filters,
-)
-from omip_py.models.joint_models import nearest_point_on_line
 
 from omip_py.config import JointsConfig
 from omip_py.errors import InputError
@@ -50,6 +39,17 @@ from omip_py.estimator import (
     JointSet,
     JointState,
 )
+from omip_py.levels.joints_tree import kinematic_tree
+from omip_py.models import se3
+from omip_py.models.joint_filters import (
+    FilterSettings,
+    JointFilter,
+    Measurement,
+    PrismaticFilter,
+    RevoluteFilter,
+    make_filters,
+)
+from omip_py.models.joint_models import nearest_point_on_line
 
 __all__ = [
     "JointLevel",

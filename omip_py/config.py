@@ -46,17 +46,20 @@ class FeaturesConfig:
     """A tracked feature whose 3D position is further than this from its prediction (or from its
     previous position when there is none, or when it was re-tracked off its prediction) is
     rejected."""
+    jump_noise_sigmas: float = 3.0
+    """Far away the depth noise of two measurements alone exceeds ``max_jump_m``: the jump limit is
+    never below this many standard deviations of their difference (sqrt(2) sigma_z; 4 cm up to
+    about 2.5 m with the default noise model, 10 cm at 4 m)."""
 
     # Detection (Shi-Tomasi, cv2.goodFeaturesToTrack)
     quality_level: float = 0.01
     """Shi-Tomasi quality level: corners weaker than this fraction of the strongest are ignored."""
     min_distance_px: float = 8.0
-    """Minimum pixel distance between features, new ones and existing ones alike."""
+    """Minimum pixel distance between features, new ones and existing ones alike. Every corner
+    above the quality level is a candidate; the density policy picks among them, so weakly
+    textured surfaces (a plain door in front of a busy wall) still get their share."""
     block_size: int = 5
     """Shi-Tomasi block size (pixels) of the structure tensor."""
-    candidate_factor: float = 2.0
-    """Detection asks for this many candidates per free slot, so that the density policy can pick
-    the ones in the least dense regions."""
     detect_min_free_fraction: float = 0.02
     """Detection runs only when at least this fraction of max_features (and at least one slot) is
     free: it saves the corner detector, the costliest step, on frames that lost almost nothing."""
@@ -102,12 +105,16 @@ class FeaturesConfig:
     """Depths above this are treated as invalid (range of interest)."""
     depth_edge_abs_m: float = 0.02
     """A pixel is on a depth edge when the depth range of its 3x3 neighbourhood exceeds
-    ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2``; invalid neighbours count
-    as an edge. The same limit rejects a feature whose depth window spans a wider range."""
+    ``depth_edge_abs_m + depth_edge_sigmas * depth_noise_coeff * z**2``; isolated dropouts are
+    filled from their neighbours first, and the boundary of a wider hole is an edge. The same
+    limit tells a feature's depth-window inliers from its outliers."""
     depth_edge_sigmas: float = 6.0
     """Depth-noise standard deviations added to the depth-edge threshold, so that noise, which
-    grows with z**2, is not taken for edges far away (the range of 25 Gaussian samples is about
-    4 sigma)."""
+    grows with z**2, is not taken for edges far away (the range of 9 noisy samples is about
+    3 sigma, rarely above 5)."""
+    detect_margin_px: int = 3
+    """New features keep this many pixels more than ``depth_edge_dilate_px`` from depth edges and
+    holes, so that the flicker of noisy edges does not drop them at once (hysteresis)."""
     depth_edge_dilate_px: int = 7
     """Depth edges and invalid depth are dilated by this many pixels before masking features.
     Keep it at least half the LK window: a window that straddles an edge whose far side moves
@@ -117,6 +124,11 @@ class FeaturesConfig:
     """Half side of the window whose median valid depth is a feature's depth (2 -> 5x5)."""
     depth_min_valid_fraction: float = 0.5
     """A feature whose depth window has fewer valid pixels than this fraction is rejected."""
+    depth_inlier_fraction: float = 0.8
+    """A feature's depth window straddles an edge, and the feature is rejected, when fewer than
+    this fraction of its valid depths lie within the depth-edge threshold of their median. (The
+    window's range would reject slanted surfaces: a floor seen at 1.5 m spans 2-5 cm in 5x5
+    pixels.)"""
     depth_noise_coeff: float = 1.5e-3
     """Depth noise model of structured-light sensors: sigma_z = depth_noise_coeff * z**2 (m)."""
     pixel_sigma_px: float = 0.5

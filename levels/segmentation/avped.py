@@ -48,12 +48,12 @@ with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; 
 from __future__ import annotations
 
 import numpy as np
-from omip_py.levels.segmentation.base import Segmentation
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
 from omip_py.config import AvpedConfig
+from omip_py.levels.segmentation.base import Segmentation
 
 __all__ = ["AvpedSegmenter", "pairwise_distances"]
 
