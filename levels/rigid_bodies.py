@@ -458,15 +458,19 @@ class RigidBodyLevel:
             self._birth(birth, k)
 
     def _birth(self, birth: Birth, k: int) -> None:
-        """Found a body, unless an existing moving body already explains most of its features."""
+        """Found a body; a segment that moved like an existing body joins that body instead (its
+        features are, say, new ones on a part that turned most of its old ones out of view)."""
         c = self.config
         taken = np.isin(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
-        if any(self._same_motion(birth, b) for b in self._bodies):
-            return
         self._static.keep(~np.isin(self._static.ids, ids))
+        for existing in self._bodies:
+            if self._same_motion(birth, existing):
+                T_b_birth = se3.inverse(existing.pose_at(birth.first_frame))
+                existing.members.add(ids, se3.transform_points(T_b_birth, points_b))
+                return
         pose = birth.poses[-1]
         body = _Body(
             id=self._next_id,

@@ -81,33 +81,33 @@ def _births_in_segment(
     config: RigidBodiesConfig,
     rng: np.random.Generator,
 ) -> list[Birth]:
-    present = ~np.isnan(pts[..., 0])
-    both = present & present[-1][None]
-    counts = both.sum(axis=1)
-    w0 = int(np.argmax(counts >= 0.8 * counts[:-1].max())) if len(frames) > 1 else 0
-    keep = both[w0]
-    if keep.sum() < config.min_features:
-        return []
-    ids, pts, present = ids[keep], pts[w0:, keep], present[w0:, keep]
-    frames = frames[w0:]
+    present_all = ~np.isnan(pts[..., 0])
     out: list[Birth] = []
-    remaining = np.ones(len(ids), bool)
+    remaining = present_all[-1].copy()
     # A segment may hold a moving part and static points around it: fit, and if the consensus is
-    # static, try again on the rest.
+    # static, try again on the rest. The window is chosen for the features still in play: a
+    # part whose old features turned out of view has young ones only.
     for _ in range(config.birth_max_per_segment + 1):
         idx = np.flatnonzero(remaining)
         if len(idx) < config.min_features:
             break
-        fit = ransac_rigid(
-            pts[0, idx], pts[-1, idx], config.ransac_threshold_m, config.ransac_iterations, rng
-        )
+        both = present_all[:, idx] & present_all[-1, idx][None]
+        counts = both.sum(axis=1)
+        w0 = int(np.argmax(counts >= 0.8 * counts[:-1].max())) if len(frames) > 1 else 0
+        idx = idx[both[w0]]
+        if len(idx) < config.min_features:
+            break
+        p0, p1 = pts[w0, idx], pts[-1, idx]
+        fit = ransac_rigid(p0, p1, config.ransac_threshold_m, config.ransac_iterations, rng)
         if fit.n_inliers < config.min_features:
             break
         inl = idx[fit.inliers]
         remaining[inl] = False
-        if not _moved(fit.T, pts[0, inl], config):
+        if not _moved(fit.T, pts[w0, inl], config):
             continue
-        birth = _trajectory(ids[inl], frames, pts[:, inl], present[:, inl], stamps, config)
+        birth = _trajectory(
+            ids[inl], frames[w0:], pts[w0:, inl], present_all[w0:, inl], stamps, config
+        )
         if birth is not None:
             out.append(birth)
     return out

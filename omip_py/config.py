@@ -190,14 +190,14 @@ class RigidBodiesConfig:
     """Linear-velocity std (m/s) of a body's twist covariance after birth or a RANSAC reset."""
     reset_twist_std_rot: float = 1.0
     """Angular-velocity std (rad/s) of a body's twist covariance after birth or a RANSAC reset."""
-    retire_after_frames: int = 3
+    retire_after_frames: int = 10
     """A body below ``min_features`` for this many consecutive frames is retired, features freed."""
     max_feature_misses: int = 2
     """A feature outside its body's gate for more than this many consecutive frames is freed."""
     body_coordinate_memory: int = 5
     """Body-frame coordinates of a feature are the mean of its first this-many observations
     inside the gate (fixed afterwards, so that a body is not dragged by a feature leaving it)."""
-    assign_window: int = 8
+    assign_window: int = 5
     """Frames of track a free feature needs before it can join a body."""
     assign_max_window: int = 20
     """Longest track (frames) over which a body's motion is tested against a free feature."""
