@@ -36,7 +36,6 @@ from omip_py.models.joint_models import (
     REVOLUTE,
     RIGID,
     JointGeometry,
-    cross,
     fit_circle,
     fit_line,
     nearest_point_on_line,

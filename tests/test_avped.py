@@ -7,12 +7,12 @@ from functools import cache
 
 import numpy as np
 import pytest
+
+from omip_py.config import AvpedConfig
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.chain import ChainTracks, articulated_chain
 from omip_py.levels.segmentation.delaunay import DelaunaySegmenter
 from omip_py.levels.segmentation.metrics import segmentation_scores
-
-from omip_py.config import AvpedConfig
 
 
 def _rot(axis, angle):

@@ -159,7 +159,8 @@ def _scene(n: int = 90, seed: int = 11):
         q = 0.25 * np.clip((k - 10) / 30, 0, 1)
         th = 1.0 * np.clip((k - 50) / 40, 0, 1)
         if k >= 20:
-            T3 = T3 @ se3.exp(np.r_[0.02 * np.sin(0.1 * k), 0.03, -0.01, 0.004, 0.002 * np.cos(0.2 * k), 0.003])
+            xi = np.r_[0.02 * np.sin(0.1 * k), 0.03, -0.01, 0.004, 0.002 * np.cos(0.2 * k), 0.003]
+            T3 = T3 @ se3.exp(xi)
         poses = {1: se3.exp(np.r_[0, 0, 0, q, 0, 0]), 2: se3.exp(th * g_door), 3: T3.copy()}
         bodies = [_body(0, np.eye(4))]
         for i, T in poses.items():

@@ -19,12 +19,13 @@ RGB-D camera" (Perera and Barnes, seed 002), behind the ``Segmenter`` interface:
 from __future__ import annotations
 
 import numpy as np
-from omip_py.levels.segmentation.avped import pairwise_distances
-from omip_py.levels.segmentation.base import Segmentation
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import Delaunay, QhullError
+
+from omip_py.levels.segmentation.avped import pairwise_distances
+from omip_py.levels.segmentation.base import Segmentation
 
 __all__ = ["DelaunaySegmenter"]
 
