@@ -30,6 +30,7 @@ __all__ = [
     "Config",
     "load_config",
     "config_to_dict",
+    "config_markdown",
 ]
 
 
@@ -556,3 +557,31 @@ def config_toml(config: Config | None = None) -> str:
             text = repr(value)
         lines.append(f"{name} = {text}")
     return "\n".join(lines).lstrip() + "\n"
+
+
+def config_markdown() -> str:
+    """docs/configuration.md: every setting, its default and meaning, one table per section."""
+    titles = {
+        "features": "Level 1, features",
+        "rigid_bodies": "Level 2, rigid bodies",
+        "segmentation": "AVPED segmentation (body birth)",
+        "joints": "Level 3, joints",
+        "pipeline": "Pipeline",
+    }
+    lines = [
+        "# Configuration reference",
+        "",
+        "Every setting of `omip-py run --config FILE.toml`, with its default. "
+        "`omip-py run --print-config` prints the same as a TOML file to start from. "
+        "This file is generated from `omip_py/config.py` (`omip_py.config.config_markdown()`); "
+        "a test keeps it in step.",
+    ]
+    current = None
+    for table, name, default, meaning in describe_fields():
+        if table != current:
+            lines += ["", f"## `[{table}]` — {titles.get(table, table)}", "",
+                      "| setting | default | meaning |", "| --- | --- | --- |"]
+            current = table
+        shown = "(not set)" if default is None else repr(default).replace("|", "\\|")
+        lines.append(f"| `{name}` | `{shown}` | {meaning.replace('|', chr(92) + '|')} |")
+    return "\n".join(lines) + "\n"

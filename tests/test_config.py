@@ -47,3 +47,16 @@ def test_bad_config_names_the_problem(tmp_path, text, needle):
 def test_missing_config_file(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_configuration_reference_is_up_to_date():
+    """docs/configuration.md lists every setting with its current default and meaning."""
+    from pathlib import Path
+
+    from omip_py.config import config_markdown
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "configuration.md"
+    assert doc.read_text() == config_markdown(), (
+        "regenerate it: python -c 'from omip_py.config import config_markdown; "
+        "print(config_markdown(), end=\"\")' > docs/configuration.md"
+    )
