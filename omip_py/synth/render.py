@@ -7,7 +7,8 @@ distance along that ray is the depth z itself). Colour comes from a band-limited
 texture mapped onto every face at a fixed scale in the face's own coordinates (one ``cv2.remap`` per
 frame from the hit's triangle and barycentric coordinates), so the texture moves exactly with its
 part and has corners for Shi-Tomasi at every scale from 1 to 10 cm; faces are shaded by a fixed
-light so that turning parts change brightness as real ones do.
+light so that turning parts change brightness as real ones do; the colour image is blurred by the
+camera's point-spread function (``OPTICS_SIGMA_PX``), as a real camera's is.
 
 'kinect' noise: depth noise sigma = 1.5e-3 z^2 m correlated over a few pixels, millimetre
 quantisation, holes in the shadow beside depth edges and at grazing angles, depth outside
@@ -45,6 +46,11 @@ EDGE_JUMP = 0.03
 GRAZING_COS = 0.12
 #: Standard deviation of the colour noise (levels of 255).
 COLOR_SIGMA = 2.5
+#: Standard deviation (pixels) of the camera's blur (optics and demosaicing) applied to the colour
+#: image. Point-sampled at pixel centres, the texture's sharp edges alias: a part moving half a
+#: pixel changed its image by more than a translation does, and LK residuals of correct tracks on
+#: the drawer were 9.6 grey levels (median; static surfaces 0) against 3.0 with a 1-pixel blur.
+OPTICS_SIGMA_PX = 1.0
 
 _PART_TINTS = np.array(
     [
@@ -264,6 +270,7 @@ class Renderer:
         grey = cv2.remap(self.texture, tx, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         rgb = g[..., 9:12] * grey[..., None]
         rgb += g[..., 6:9]
+        rgb = cv2.GaussianBlur(rgb, (0, 0), OPTICS_SIGMA_PX)
         labels = np.append(self.tri_owner, np.int16(NO_LABEL))[tri]
         depth_true = np.where(valid, z, np.float32(np.nan))
 
