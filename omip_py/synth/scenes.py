@@ -279,17 +279,21 @@ def _scene_door() -> SceneSpec:
 def _lid_boxes(
     x: tuple[float, float], y: tuple[float, float], z0: float, thickness: float = 0.035
 ) -> tuple[Box, Box, tuple[float, float, float], tuple[float, float, float], tuple]:
-    """A lid resting on a box top at height z0, hinged at its back edge.
+    """A lid resting on a box top at height z0, hinged at the edge nearer the camera (-y).
 
-    Returns the lid, its handle, the hinge point and axis, and the grasp point.
+    The camera sees the box from its hinge side, so that the lid's top turns towards the camera
+    as it opens: hinged at the far edge, the top faces away and grazes out of view (no depth,
+    no features) within the first 20 degrees, leaving nothing to estimate the joint from.
+
+    Returns the lid, its handle (on the far edge), the hinge point and axis, and the grasp point.
     """
     xc = (x[0] + x[1]) / 2.0
     z1 = z0 + 0.002 + thickness
-    lid = _box((x[0] - 0.01, x[1] + 0.01), (y[0] - 0.01, y[1]), (z0 + 0.002, z1))
-    handle = _box((xc - 0.05, xc + 0.05), (y[0] - 0.028, y[0] - 0.01), (z0 + 0.006, z1 - 0.004))
-    grip = (xc, y[0] - 0.028, (z0 + z1) / 2.0)
-    # Turning about -x through the back top edge lifts the front edge.
-    return lid, handle, (xc, y[1], z1), (-1.0, 0.0, 0.0), grip
+    lid = _box((x[0] - 0.01, x[1] + 0.01), (y[0], y[1] + 0.01), (z0 + 0.002, z1))
+    handle = _box((xc - 0.05, xc + 0.05), (y[1] + 0.01, y[1] + 0.028), (z0 + 0.006, z1 - 0.004))
+    grip = (xc, y[1] + 0.028, (z0 + z1) / 2.0)
+    # Turning about +x through the near top edge lifts the far edge.
+    return lid, handle, (xc, y[0], z1), (1.0, 0.0, 0.0), grip
 
 
 def _scene_lid() -> SceneSpec:
