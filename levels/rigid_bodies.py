@@ -298,7 +298,13 @@ class RigidBodyLevel:
         prediction: BodyPrediction | None,
         dt: float,
     ) -> tuple[str, BodyEstimate, np.ndarray]:
-        """The motion hypothesis the features support best: inlier count, then likelihood."""
+        """The motion hypothesis the features support best: inlier count, then likelihood.
+
+        Every hypothesis's support is counted with the constant-velocity innovation covariance: a
+        hypothesis that widens the body's uncertainty (the stop gives up the velocity) would
+        otherwise win by the features its wider gate lets in -- a neighbouring part's, moving
+        almost alike -- while it predicts the body's own features worse.
+        """
         c = self.config
         centre = points_b.mean(axis=0)
         hyps = {
@@ -317,9 +323,13 @@ class RigidBodyLevel:
                 centre,
             )
         scored = []
+        S_ref = None
         for name, h in hyps.items():
-            _, d2, S = body_ekf.innovations(h, points_b, z, C, self._noise)
-            inl = d2 < c.gate_chi2
+            r, d2, S = body_ekf.innovations(h, points_b, z, C, self._noise)
+            if S_ref is None:
+                S_ref = S
+            d2_ref = np.einsum("ni,ni->n", r, np.linalg.solve(S_ref, r[..., None])[..., 0])
+            inl = d2_ref < c.gate_chi2
             loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + np.linalg.slogdet(S)[1].sum())
             scored.append((int(inl.sum()), loglik, name, h, inl))
         best_count = max(s[0] for s in scored)

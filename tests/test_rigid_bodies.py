@@ -97,17 +97,22 @@ def test_ransac_fallback_recovers_a_sudden_jerk_and_the_filter_alone_loses_it():
     level = _level()
     out = run_level(level, scene)
     body_id = out[at - 1].bodies[1].id
-    after = [bs.body(body_id) for bs in out[at + 3 :]]
+    after = [bs.body(body_id) for bs in out[at:]]
     assert all(b is not None for b in after), "the body survives the jerk"
-    assert max(centroid_error(scene, b, at + 3 + i) for i, b in enumerate(after)) < 5.0
+    # recovered in the frame of the jerk itself, and every frame after
+    assert max(centroid_error(scene, b, at + i) for i, b in enumerate(after)) < 5.0
     assert level.fallback_counts()[body_id] >= 1
 
     scene, at = _jerk_scene()
     no_ransac = dataclasses.replace(RigidBodiesConfig(), use_ransac_fallback=False)
     out = run_level(_level(no_ransac), scene)
-    after = [bs.body(body_id) for bs in out[at + 3 :]]
-    lost = [b is None or centroid_error(scene, b, at + 3 + i) > 20.0 for i, b in enumerate(after)]
-    assert all(lost), "without the fallback the body is lost or 2 cm off"
+    after = [bs.body(body_id) for bs in out[at:]]
+    lost = [b is None or centroid_error(scene, b, at + i) > 20.0 for i, b in enumerate(after)]
+    # The filter alone does not follow the jerk: the body is 3 cm off, its features leave its gate
+    # and are freed, and it is found again only when a later segmentation (every
+    # ``segment_every`` frames) finds its freed features moving like it and joins them back --
+    # at least six frames lost, against none with the fallback.
+    assert all(lost[:6]), "without the fallback the body is lost or 2 cm off after the jerk"
 
 
 def test_predicted_features_land_on_the_next_measurements():
