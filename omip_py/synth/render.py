@@ -6,8 +6,9 @@ through the pixel's centre, ``((u - cx) / fx, (v - cy) / fy, 1)`` (OpenCV conven
 distance along that ray is the depth z itself). Colour comes from a band-limited, tileable noise
 texture mapped onto every face at a fixed scale in the face's own coordinates (one ``cv2.remap`` per
 frame from the hit's triangle and barycentric coordinates), so the texture moves exactly with its
-part and has corners for Shi-Tomasi at every scale from 1 to 10 cm; faces are shaded by a fixed
-light so that turning parts change brightness as real ones do.
+part and has corners for Shi-Tomasi at every scale from 1 to 10 cm (from 4 cm on the moving
+parts); faces are shaded by a fixed light so that turning parts change brightness as real ones
+do.
 
 'kinect' noise: depth noise sigma = 1.5e-3 z^2 m correlated over a few pixels, millimetre
 quantisation, holes in the shadow beside depth edges and at grazing angles, depth outside
@@ -57,12 +58,23 @@ _PART_TINTS = np.array(
 )
 _HAND_TINT = np.array([1.0, 0.78, 0.62])
 # Texture contrast (darkest, brightest fraction of the tint): moving parts have the strongest,
-# so that they are as corner-rich as anything around them; the room the weakest; skin is smooth.
+# so that their corners are the strongest in view; the room the weakest; skin is smooth.
 _CONTRAST_MOVING = (0.05, 1.0)
 _CONTRAST_CARCASS = (0.22, 0.90)
 _CONTRAST_ROOM = (0.28, 0.85)
 _CONTRAST_HAND = (0.55, 0.90)
-_MOVING_TEXTURE_SCALE = 1.0
+#: Finest detail (m) of the pattern on the moving parts and the hand: the room's pattern (finest
+#: detail 1 cm at 640x480) stretched to it; at 640x480, blobs 4-24 cm instead of 1-6 cm. On the
+#: room's fine pattern a corner detector finds a corner every minimum distance, everywhere; a
+#: feature tracker that spreads its features evenly in 3D (as level 1 does, by neighbour counts)
+#: then favours the surfaces seen at a slant -- floor, tops -- over the fronts of drawers and
+#: doors, which face the camera. The coarser pattern has fewer, strong corners, each with fewer
+#: neighbours, so that the fronts get their share of the features (at 640x480 with 300 features,
+#: 48-82 on the fronts of the drawer, the cabinet's drawer and door and the chain's box at frame 0,
+#: instead of 19-43 with the room's pattern). Fixed in metres, as a real object's pattern is: at
+#: 320x240, where the room's pattern is coarser to stay above the pixel scale, it is stretched
+#: less.
+MOVING_MIN_WAVELENGTH_M = 0.04
 _LIGHT_W = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
@@ -145,7 +157,9 @@ class Renderer:
         self.options = options
         self.motion = motion or scene_motion(scene, options)
         # The finest texture detail spans at least 4 pixels at 1.2 m.
-        self.texture = _texture(options.seed, max(0.01, 4 * 1.2 / min(options.fx, options.fy)))
+        min_wavelength = max(0.01, 4 * 1.2 / min(options.fx, options.fy))
+        self.texture = _texture(options.seed, min_wavelength)
+        moving_scale = max(1.0, MOVING_MIN_WAVELENGTH_M / min_wavelength)
         rng = np.random.default_rng([options.seed, 7])
         verts, tris, tex, owner, tint, contrast = [], [], [], [], [], []
         boxes = [(i, j, b) for i, p in enumerate(scene.parts) for j, b in enumerate(p.boxes)]
@@ -156,9 +170,8 @@ class Renderer:
             offsets = np.repeat(rng.uniform(0, TILE, (6, 2)), 4, axis=0)
             tris.append(t + sum(len(x) for x in verts))
             verts.append(v)
-            # Moving parts wear a finer pattern: they are nearer the camera than most of the room,
-            # and their corners must be as strong in pixels as anything around them.
-            scale = _MOVING_TEXTURE_SCALE if lab != 0 else 1.0
+            # Moving parts and the hand wear a coarser pattern (see MOVING_MIN_WAVELENGTH_M).
+            scale = moving_scale if lab != 0 else 1.0
             tex.append(uv / (TEXEL_M * scale) + offsets)
             owner.append(np.full(len(t), lab))
             shade = rng.uniform(0.95, 1.05, (6, 1))
