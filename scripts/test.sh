@@ -5,4 +5,5 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$here/scripts/bootstrap.sh"
 cd "$here"
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
-exec .venv/bin/python -m pytest "$@"
+# Tests run in parallel on every core (OMIP_TEST_WORKERS=0 runs them in this process).
+exec .venv/bin/python -m pytest -n "${OMIP_TEST_WORKERS:-auto}" "$@"
