@@ -110,7 +110,8 @@ def refine_joint(
         ref_cov: covariance of the reference's prior (6, 6) or (3, 3); zero means exact.
         axis0: initial unit axis (3,); point0: initial axis point (3,) (revolute).
         values0: initial joint values (N,).
-        huber_k: Huber threshold in sigmas.
+        huber_k: Huber threshold in sigmas per residual component (the whitened residual's
+            norm is compared with ``huber_k * sqrt(d)``).
         max_iterations: Levenberg-Marquardt iteration limit.
 
     Returns:
@@ -124,7 +125,12 @@ def refine_joint(
     B = tangent_basis(a0)
     p0 = np.asarray(point0, dtype=float)
     p0 = p0 - np.dot(p0, a0) * a0  # any point of the axis; keep it near the origin
-    huber = gtsam.noiseModel.mEstimator.Huber.Create(huber_k)
+    # gtsam applies the m-estimator to the norm of the whitened residual, which is about sqrt(d)
+    # for an inlier of dimension d: the threshold in sigmas per component scales with it, else
+    # nearly every inlier of a pose (d = 6) would be down-weighted as if it were an outlier.
+    huber = gtsam.noiseModel.mEstimator.Huber.Create(
+        huber_k * np.sqrt(6.0 if poses else 3.0)
+    )
 
     def unpack(v: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         a, da = _axis_of(a0, B, v.atVector(_A))

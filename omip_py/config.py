@@ -396,15 +396,18 @@ class JointsConfig:
     """A model not yet eligible scores at most this far below the best simpler model."""
     tree_tie_nats: float = 0.5
     """Edge costs within this of each other are ties, resolved towards the shallower tree."""
-    track_rot_floor_deg: float = 1.0
+    track_rot_floor_deg: float = 0.3
     """``rot_floor_deg`` for pose tracks, whose noise is estimated from the track itself (the
-    larger of the two is used)."""
+    larger of the two is used). Lower than the body floor: an estimated noise needs no margin
+    against over-confident covariances, and a 1 deg floor on a track with 0.5 deg of noise hides
+    a rotation of 4 deg (a small swing would be called a slide)."""
     track_pos_floor_m: float = 0.003
     """``pos_floor_m`` for pose tracks (see ``track_rot_floor_deg``)."""
     track_rate_hz: float = 30.0
     """Frame rate assumed for pose tracks without timestamps."""
     refine_huber_k: float = 1.345
-    """Huber threshold (in sigmas) of the batch refinement's robust loss."""
+    """Huber threshold (in sigmas per residual component) of the batch refinement's robust loss;
+    a d-dimensional residual is down-weighted once its whitened norm exceeds ``k sqrt(d)``."""
     refine_max_iterations: int = 50
     """Levenberg-Marquardt iteration limit of the batch refinement."""
 
