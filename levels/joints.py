@@ -50,7 +50,7 @@ from omip_py.models.joint_filters import (
     RevoluteFilter,
     make_filters,
 )
-from omip_py.models.joint_models import cross, nearest_point_on_line
+from omip_py.models.joint_models import cross, fit_circle, fit_line, nearest_point_on_line
 
 __all__ = [
     "JointLevel",
@@ -61,6 +61,7 @@ __all__ = [
     "track_poses",
 ]
 
+_ARC_REFIT_EVERY = 5
 _N_PARAMS = {"rigid": 0, "prismatic": 2, "revolute": 4, "disconnected": 0}
 
 
@@ -107,6 +108,7 @@ class _Pair:
     probabilities: dict[str, float] = field(default_factory=dict)
     history_probabilities: dict[str, float] = field(default_factory=dict)
     type: str = "rigid"
+    arc: tuple[int, float] | None = None  # (history length, swept angle) of the last path fit
 
 
 class JointLevel:
@@ -281,11 +283,33 @@ class JointLevel:
                 sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
                 angle = np.median([se3.rotation_angle(h.D) for h in pair.history[-5:]])
                 return bool(angle < cfg.eligible_sigmas * sr)
-            return True
+            # With positions only, a path that curves significantly (the revolute filter's circle
+            # fit beat a line) over a sweep of ``min_arc_deg`` is not a slide either.
+            return not self._eligible(pair, "revolute", m)
         if self.kind == "pose":
             sr = float(np.sqrt(np.trace(m.R[:3, :3]) / 3.0))
             return span >= max(np.deg2rad(cfg.min_angle_deg), cfg.eligible_sigmas * sr)
-        return span >= np.deg2rad(cfg.min_arc_deg)
+        min_arc = np.deg2rad(cfg.min_arc_deg)
+        return pair.filters[name].initialized and span >= min_arc and self._arc(pair) >= min_arc
+
+    def _arc(self, pair: _Pair) -> float:
+        """Swept angle (rad) of a circle fitted to the pair's whole path (positions only).
+
+        The revolute filter's own circle comes from the path when it was last fitted and may be
+        stale (a drawer's first 20 cm fit a circle of 2 m that its 45 cm do not); refitted every
+        few measurements. Zero while the path does not curve significantly (the circle's gain
+        over a line, as in the revolute filter's initialisation).
+        """
+        n = len(pair.history)
+        if pair.arc is None or n - pair.arc[0] >= _ARC_REFIT_EVERY:
+            pts = np.array([h.x for h in pair.history])
+            _, _, line_rms = fit_line(pts)
+            _, _, _, ang, circle_rms = fit_circle(pts)
+            sp2 = float(np.trace(pair.history[-1].R) / 3.0)
+            gain = n * (line_rms**2 - circle_rms**2) / sp2
+            sweep = float(np.ptp(ang)) if gain >= self.config.curvature_sigmas**2 else 0.0
+            pair.arc = (n, sweep)
+        return pair.arc[1]
 
     def _posterior(self, pair: _Pair, scores: dict[str, float], m: Measurement) -> dict:
         eff = dict(scores)

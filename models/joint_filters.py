@@ -103,7 +103,7 @@ class FilterSettings:
     outlier_prob: float = 0.03
     outlier_scale: float = 10.0
     reinit_rejections: int = 6
-    curvature_sigmas: float = 3.0
+    curvature_sigmas: float = 2.0
     jump_prob: float = 0.02
     jump_lin: float = 0.2
     jump_ang: float = 0.5
