@@ -1,0 +1,128 @@
+"""Accuracy and speed of level 3: generated pose tracks, the real articulation logs, 45 pairs.
+
+Tables:
+  1. generated 6-DoF tracks (prismatic, revolute with vertical and horizontal axes, rigid, free
+     motion) of 100 poses at noise 0 to 1 deg / 5 mm with 1-5 % outliers: the share of frames
+     with the right type once the motion is significant (5 cm or 10 deg), the axis direction
+     error and the axis-point error (revolute) of the online and the refined estimate, and the
+     microseconds per pose of the four filters of the pair;
+  2. the real logs of data/articulation_logs (types, radius, swept angle, line residual);
+  3. the cost of one frame for 10 bodies (45 pairs).
+
+Run::
+
+    OPENBLAS_NUM_THREADS=1 python bench/joints.py [--seeds 2] [--no-logs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from omip_py.config import JointsConfig  # noqa: E402
+from omip_py.estimator import BodySet, BodyState  # noqa: E402
+from omip_py.joint_logs import evaluate_log, format_logs, list_logs  # noqa: E402
+from omip_py.levels.joints import JointLevel, estimate_track  # noqa: E402
+from omip_py.models import se3  # noqa: E402
+from omip_py.models.joint_tracks import (  # noqa: E402
+    axis_error_deg,
+    generate_track,
+    line_distance,
+    poses_to_track,
+    significant_frame,
+)
+
+KINDS = ("prismatic", "revolute_vertical", "revolute_horizontal", "rigid", "free")
+NOISE = (  # (deg, m, outlier rate)
+    (0.0, 0.0, 0.0),
+    (0.5, 0.0025, 0.01),
+    (1.0, 0.005, 0.01),
+    (1.0, 0.005, 0.05),
+)
+
+
+def _track_row(kind: str, noise: tuple[float, float, float], seeds: int) -> str:
+    right, ax_on, ax_ref, pt_on, pt_ref, us = [], [], [], [], [], []
+    for seed in range(seeds):
+        g = generate_track(kind, 100, rot_noise_deg=noise[0], pos_noise_m=noise[1],
+                           outlier_rate=noise[2], seed=100 + seed)
+        track = poses_to_track(g.poses)
+        t0 = time.perf_counter()
+        est = estimate_track(track, g.stamps, refine=False)
+        us.append(1e6 * (time.perf_counter() - t0) / len(track))
+        types = [js.joints[0].type for js in est.joint_sets]
+        start = significant_frame(g.true_poses) or 0
+        right.append(np.mean([t == g.joint_type for t in types[start:]]))
+        if g.axis is None or est.online.type != g.joint_type:
+            continue
+        ref = estimate_track(track, g.stamps, refine=True).refined
+        ax_on.append(axis_error_deg(est.online.axis, g.axis))
+        if ref is not None:
+            ax_ref.append(axis_error_deg(ref.axis, g.axis))
+        if g.joint_type == "revolute":
+            pt_on.append(1000 * line_distance(est.online.point, g.point, g.axis))
+            if ref is not None:
+                pt_ref.append(1000 * line_distance(ref.point, g.point, g.axis))
+
+    def m(v: list[float], fmt: str = ".2f") -> str:
+        return "-" if not v else f"{np.mean(v):{fmt}}/{np.max(v):{fmt}}"
+
+    label = f"{noise[0]:.1f}deg {1000 * noise[1]:.1f}mm {100 * noise[2]:.0f}%"
+    return (f"{kind:20s} {label:17s} {100 * np.mean(right):6.1f}% {m(ax_on):>11s} "
+            f"{m(ax_ref):>11s} {m(pt_on):>11s} {m(pt_ref):>11s} {np.mean(us):7.0f}")
+
+
+def _ten_bodies(frames: int = 40) -> tuple[float, float]:
+    """(ms per frame, us per pair per frame) of the level with 10 bodies (45 pairs) moving."""
+    rng = np.random.default_rng(0)
+    twists = rng.normal(0, [0.3, 0.3, 0.3, 0.05, 0.05, 0.05], size=(10, 6))
+    cov = np.diag([np.deg2rad(0.5) ** 2] * 3 + [0.003**2] * 3)
+    level = JointLevel(JointsConfig())
+    t = 0.0
+    for k in range(frames):
+        bodies = []
+        for i in range(10):
+            pose = np.eye(4) if i == 0 else se3.exp(twists[i] * k / 30.0)
+            noise = np.r_[rng.normal(0, np.deg2rad(0.5), 3), rng.normal(0, 0.003, 3)]
+            bodies.append(BodyState(
+                id=i, pose=pose @ se3.exp(noise) if i else pose, twist=np.zeros(6),
+                pose_cov=cov if i else np.zeros((6, 6)), twist_cov=np.eye(6) * 1e-4,
+                feature_ids=np.arange(30), centroid=pose[:3, 3] + np.array([0.0, 0.0, 1.0]),
+                first_frame=0, static=i == 0))
+        bs = BodySet(k, k / 30.0, np.eye(4), tuple(bodies))
+        t0 = time.perf_counter()
+        level.correct(bs)
+        level.predict((k + 1) / 30.0)
+        if k >= 5:
+            t += time.perf_counter() - t0
+    ms = 1000 * t / (frames - 5)
+    return ms, 1000 * ms / 45
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=2, help="generated tracks per cell")
+    parser.add_argument("--no-logs", action="store_true", help="skip the real logs")
+    args = parser.parse_args()
+    print("Generated 6-DoF tracks, 100 poses; errors mean/max over seeds; "
+          "axis deg, point mm (revolute); us per pose for the pair's four filters")
+    print(f"{'kind':20s} {'noise':17s} {'right':>7s} {'axis onl':>11s} {'axis ref':>11s} "
+          f"{'point onl':>11s} {'point ref':>11s} {'us/pose':>7s}")
+    for kind in KINDS:
+        for noise in NOISE:
+            print(_track_row(kind, noise, args.seeds), flush=True)
+    if not args.no_logs:
+        print("\nReal articulation logs (refined estimates; right@ = frame from which the type "
+              "stays right; ax-fit = axis vs fitted line/circle normal, deg)")
+        print(format_logs([evaluate_log(p, refine=True) for p in list_logs()]), flush=True)
+    ms, us = _ten_bodies()
+    print(f"\n10 bodies (45 pairs): {ms:.1f} ms per frame, {us:.0f} us per pair per frame")
+
+
+if __name__ == "__main__":
+    main()
