@@ -66,10 +66,10 @@ def find_births(
         ids = np.array(sorted(i for i, lab in labels.items() if lab == label and i in cand))
         if len(ids) < config.min_features:
             continue
-        frames, pts, _ = history.tracks(ids)
+        frames, pts, covs = history.tracks(ids)
         if len(frames) < 2:
             continue
-        births.extend(_births_in_segment(ids, frames, pts, stamps, config, rng))
+        births.extend(_births_in_segment(ids, frames, pts, covs, stamps, config, rng))
     return births
 
 
@@ -77,6 +77,7 @@ def _births_in_segment(
     ids: np.ndarray,
     frames: list[int],
     pts: np.ndarray,
+    covs: np.ndarray,
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
@@ -104,6 +105,30 @@ def _births_in_segment(
         inl = idx[fit.inliers]
         remaining[inl] = False
         if not _moved(fit.T, pts[w0, inl], config):
+            continue
+        # The consensus of a moving part can take in still points that its motion happens to
+        # pass near (a screw about an axis through them). Measured on the bundled sample
+        # (320x240): the drawer was born with 5 static features of 37 and a 4 degree rotation
+        # that it never shed. A point that has moved less than the inlier distance or twice its
+        # measurement noise, or that staying put explains better than the fitted motion, does
+        # not found a moving body (it may join it later, when its own track shows the motion);
+        # the motion is refitted without such points until none is left.
+        q0, q1, T = p0[fit.inliers], p1[fit.inliers], fit.T
+        shift = np.linalg.norm(q1 - q0, axis=1)
+        j = idx[fit.inliers]
+        noise = np.sqrt(np.trace(covs[w0, j], axis1=1, axis2=2)
+                        + np.trace(covs[-1, j], axis1=1, axis2=2))
+        moving = shift >= np.maximum(config.ransac_threshold_m, 2.0 * noise)
+        for _ in range(3):
+            if moving.sum() < 3:
+                break
+            T = kabsch(q0[moving], q1[moving])
+            still = shift < np.linalg.norm(q1 - se3.transform_points(T, q0), axis=1)
+            if not (moving & still).any():
+                break
+            moving &= ~still
+        inl = inl[moving]
+        if len(inl) < config.min_features:
             continue
         birth = _trajectory(
             ids[inl], frames[w0:], pts[w0:, inl], present_all[w0:, inl], stamps, config
