@@ -103,3 +103,58 @@ def test_static_scene_with_sensor_noise_keeps_its_features(static_kinect):
     assert max(lost) < 0.02
     err, _ = origins.errors(11, fs)
     assert np.median(err) < 0.2 and np.percentile(err, 90) < 0.5
+
+
+def _track(scene: Scene, frames: int, predict: bool) -> tuple[Origins, list, FeatureSet]:
+    """Level 1 alone over a scene; with ``predict`` it gets perfect predictions from the truth."""
+    tracker, origins = FeatureTracker(), Origins(scene)
+    errors, fs = [], None
+    for k in range(frames):
+        prediction = origins.perfect_prediction(k, fs) if (predict and fs is not None) else None
+        fs = tracker.correct(scene[k][0], prediction)
+        origins.record(k, fs)
+        errors.append(origins.errors(k, fs))
+    return origins, errors, fs
+
+
+@pytest.mark.parametrize("noise", ["none", "kinect"])
+def test_tracking_error_on_static_and_moving_parts(noise):
+    """2D error against the true projection of the point each feature started on, over a drawer
+    pulled out and pushed back (60 frames): static features stay put, moving ones within a pixel.
+    Measured: static 0.00/0.00 px (none) and 0.02/0.03 px (kinect), moving 0.34/0.93 px."""
+    _, errors, _ = _track(Scene("drawer", SynthOptions(frames=60, seed=1, noise=noise)), 60, False)
+    err = np.concatenate([e for e, _ in errors])
+    part = np.concatenate([p for _, p in errors])
+    static, moving = err[part == 0], err[part >= 1]
+    assert moving.size > 2000, "the drawer keeps features while it moves"
+    assert np.median(static) < 0.1 and np.percentile(static, 90) < 0.2
+    assert np.median(moving) < 0.5 and np.percentile(moving, 90) < 1.5
+
+
+def test_prediction_keeps_a_fast_part_tracked():
+    """A drawer pulled out at up to 4 cm a frame (24 frames): with perfect predictions nearly all
+    its first features survive the pull; plain LK from the previous positions loses them.
+    Measured: 73 of 79 against 0 of 79."""
+    scene = Scene("drawer", SynthOptions(frames=24, seed=1))
+    survivors = {}
+    for predict in (True, False):
+        origins, _, fs = _track(scene, 24, predict)
+        first = [i for i, p in origins.part.items() if p >= 1 and i < 300 and i in origins.point]
+        assert len(first) >= 50
+        survivors[predict] = np.isin(first, fs.ids).mean()
+    assert survivors[True] > 0.8
+    assert survivors[False] < 0.2
+
+
+def test_features_do_not_jump_to_the_occluding_hand():
+    """The hand that pulls the drawer passes in front of tracked features: they are rejected, not
+    carried along. Measured: 8 of 15,989 tracks more than 3 px off, none on the hand."""
+    scene = Scene("drawer", SynthOptions(frames=60, seed=1, hand=True))
+    from omip_py.synth import OCCLUDER_LABEL
+
+    hand = max(float((scene[k][1].labels == OCCLUDER_LABEL).mean()) for k in range(0, 60, 5))
+    assert hand > 0.05, "the hand is in view"
+    _, errors, _ = _track(scene, 60, False)
+    wrong = sum(int((e > 3.0).sum()) for e, _ in errors)
+    total = sum(e.size for e, _ in errors)
+    assert wrong < 0.005 * total
