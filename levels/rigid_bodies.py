@@ -481,17 +481,44 @@ class RigidBodyLevel:
                 T_b_birth = se3.inverse(existing.pose_at(birth.first_frame))
                 existing.members.add(ids, se3.transform_points(T_b_birth, points_b))
                 return
-        pose = birth.poses[-1]
+        first, poses = birth.first_frame, dict(zip(birth.frames, birth.poses, strict=True))
+        twist = birth.twist
+        carrier = self._carrier(ids, birth.first_frame)
+        if carrier is not None:
+            # The features rode on the carrier until they moved against it (a lid on a sliding
+            # box): the body's motion before its trajectory is the carrier's.
+            T_carry = carrier.pose_at(birth.first_frame)
+            points_b = se3.transform_points(se3.inverse(T_carry), points_b)
+            poses = {f: T @ T_carry for f, T in poses.items()}
+            twist = se3.adjoint(se3.inverse(T_carry)) @ twist
+            poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
+            first = carrier.first_frame
         body = _Body(
             id=self._next_id,
-            first_frame=birth.first_frame,
-            est=BodyEstimate(pose, birth.twist, self._reset_cov(points_b.mean(axis=0))),
+            first_frame=first,
+            est=BodyEstimate(
+                poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
+            ),
             members=_Members(),
-            poses={f: T for f, T in zip(birth.frames, birth.poses, strict=True)},
+            poses=poses,
         )
         body.members.add(ids, points_b)
         self._next_id += 1
         self._bodies.append(body)
+
+    def _carrier(self, ids: np.ndarray, first_frame: int) -> _Body | None:
+        """The moving body most of these features belonged to at ``first_frame`` (freed from it
+        since), or None."""
+        votes: dict[int, int] = {}
+        for i in ids.tolist():
+            body_id, frame = self._freed_from.get(int(i), (STATIC_BODY, -1))
+            if body_id != STATIC_BODY and frame > first_frame:
+                votes[body_id] = votes.get(body_id, 0) + 1
+        alive = {b.id: b for b in self._bodies}
+        best = max((v, b) for b, v in votes.items() if b in alive) if votes else None
+        if best is None or best[0] <= len(ids) // 2 or best[1] not in alive:
+            return None
+        return alive[best[1]]
 
     def _same_motion(self, birth: Birth, body: _Body) -> bool:
         """True when an existing body moved like the newborn over its window (at its centroid)."""

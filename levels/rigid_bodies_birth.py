@@ -105,9 +105,7 @@ def _births_in_segment(
         remaining[inl] = False
         if not _moved(fit.T, pts[w0, inl], config):
             continue
-        birth = _trajectory(
-            ids[inl], frames[w0:], pts[w0:, inl], present_all[w0:, inl], stamps, config
-        )
+        birth = _trajectory(ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config)
         if birth is not None:
             out.append(birth)
     return out
@@ -125,29 +123,71 @@ def _trajectory(
     frames: list[int],
     pts: np.ndarray,
     present: np.ndarray,
+    w0: int,
     stamps: dict[int, float],
     config: RigidBodiesConfig,
 ) -> Birth | None:
-    """Fit the pose at every frame of the window, drop features inconsistent with it anywhere."""
+    """Fit the pose at every frame of the window from ``w0``, drop features inconsistent with it
+    anywhere, then carry the trajectory back over the earlier frames in which enough of the
+    features were tracked: the motion the part already made before the window (its young features
+    were detected during the motion) belongs to the body. The body frame is camera0 at the first
+    frame of the trajectory, before which the body is taken to be at rest."""
     good = np.ones(len(ids), bool)
-    poses = np.tile(np.eye(4), (len(frames), 1, 1))
+    W = len(frames) - w0
+    poses = np.tile(np.eye(4), (W, 1, 1))
+    p_w, pr_w = pts[w0:], present[w0:]
     for _ in range(2):
-        for w in range(1, len(frames)):
-            m = good & present[w]
+        for w in range(1, W):
+            m = good & pr_w[w]
             if m.sum() >= 3:
-                poses[w] = kabsch(pts[0, m], pts[w, m])
+                poses[w] = kabsch(p_w[0, m], p_w[w, m])
             else:
                 poses[w] = poses[w - 1]
-        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], pts[0]) + poses[:, None, :3, 3]
-        err = np.linalg.norm(pts - pred, axis=2)
-        bad = np.nanmax(np.where(present, err, 0.0), axis=0) > config.ransac_threshold_m
+        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], p_w[0]) + poses[:, None, :3, 3]
+        err = np.linalg.norm(p_w - pred, axis=2)
+        bad = np.nanmax(np.where(pr_w, err, 0.0), axis=0) > config.ransac_threshold_m
         good &= ~bad
         if good.sum() < config.min_features:
             return None
-    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
-    q = np.where(present[..., None], q, np.nan)
+    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
+    q = np.where(pr_w[..., None], q, np.nan)
     points_b = np.nanmean(q[:, good], axis=0)
+    earlier = _earlier_poses(points_b, pts[:w0, good], present[:w0, good], config)
+    poses = np.concatenate([earlier, poses])
+    frames = list(frames[w0 - len(earlier) :])
+    if len(earlier):
+        # re-base: the body frame is camera0 at the first frame of the trajectory
+        T0 = poses[0]
+        points_b = se3.transform_points(T0, points_b)
+        poses = poses @ se3.inverse(T0)[None]
     m = min(config.birth_velocity_frames, len(frames) - 1)
     dt = stamps[frames[-1]] - stamps[frames[-1 - m]]
     twist = se3.log(se3.inverse(poses[-1 - m]) @ poses[-1]) / dt if dt > 0 else np.zeros(6)
-    return Birth(ids[good], points_b, list(frames), poses, twist)
+    return Birth(ids[good], points_b, frames, poses, twist)
+
+
+def _earlier_poses(
+    points_b: np.ndarray, pts: np.ndarray, present: np.ndarray, config: RigidBodiesConfig
+) -> np.ndarray:
+    """Poses (E, 4, 4) of the body at the last E frames before its window, going back while
+    enough of its features were tracked and agree on a rigid pose.
+
+    Args:
+        points_b: body-frame coordinates (K, 3) of the features.
+        pts: their positions (W0, K, 3) in the earlier frames (NaN: unseen).
+        present: (W0, K) bool.
+        config: minimum support and inlier threshold.
+    """
+    need = max(6, config.min_features // 2)
+    out: list[np.ndarray] = []
+    for w in range(len(pts) - 1, -1, -1):
+        m = present[w]
+        if m.sum() < need:
+            break
+        fit = ransac_rigid(
+            points_b[m], pts[w, m], config.ransac_threshold_m, 20, np.random.default_rng(w)
+        )
+        if fit.n_inliers < max(need, 0.8 * m.sum()):
+            break
+        out.append(fit.T)
+    return np.stack(out[::-1]) if out else np.zeros((0, 4, 4))
