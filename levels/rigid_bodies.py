@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
@@ -185,6 +186,7 @@ class RigidBodyLevel:
             self._correct_static(row, z, C, np.asarray(features.off_prediction, bool))
             for body in self._bodies:
                 self._correct_body(body, k, row, z, C, prediction, dt)
+            self._review_members()
             self._retire()
             self._assign_free(k, ids)
             self._segment_and_birth(k, ids, z, C)
@@ -394,10 +396,8 @@ class RigidBodyLevel:
     ) -> np.ndarray:
         """The body that explains each feature's track, or -1.
 
-        Each body is tested over the feature's track since the body's first frame (at most
-        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
-        that move alike for a few frames. The track chi-square, relative to its gate, must pass,
-        and the second-best body must do ``assign_margin`` times worse.
+        The track chi-square (``_track_ratios``), relative to its gate, must pass, and the
+        second-best body must do ``assign_margin`` times worse.
 
         Args:
             ids: feature ids (M,).
@@ -409,11 +409,55 @@ class RigidBodyLevel:
             Owner body id (M,) or -1.
         """
         c = self.config
+        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
+        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
+        bodies = {b.id: b for b in self._bodies}
+        for row, body_id in enumerate(ids_of.tolist()):
+            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
+            if body_id != STATIC_BODY:
+                barred |= ~self._near_members(bodies[body_id], pts[-1])
+            ratio[row, barred] = np.inf
+        order = np.argsort(ratio, axis=0)
+        cols = np.arange(len(ids))
+        best = ratio[order[0], cols]
+        second = ratio[order[1], cols] if len(ids_of) > 1 else np.full(len(ids), np.inf)
+        # A track that two bodies explain about equally well (both still, or moving alike over the
+        # window) stays free until their motions tell them apart.
+        ok = (best < 1.0) & (second > c.assign_margin * best)
+        return np.where(ok, ids_of[order[0]], -1)
+
+    def _near_members(self, body: _Body, points: np.ndarray) -> np.ndarray:
+        """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
+        features (where its pose puts them)."""
+        if len(body.members) == 0:
+            return np.zeros(len(points), bool)
+        where = se3.transform_points(body.est.pose, body.members.points_b)
+        d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
+        return d <= self.config.link_m
+
+    def _track_ratios(
+        self,
+        ids: np.ndarray,
+        frames: list[int],
+        pts: np.ndarray,
+        covs: np.ndarray,
+        run: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """How well every body (the static one first) explains each feature's recent track.
+
+        Each body is tested over the feature's track since the body's first frame (at most
+        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
+        that move alike for a few frames.
+
+        Returns:
+            The body ids (B,) and the track chi-square over its gate (B, M): below 1 the body
+            explains the track (inf: track too short to tell).
+        """
+        c = self.config
         candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
         candidates += [(b.id, b.first_frame) for b in self._bodies]
         bodies = {b.id: b for b in self._bodies}
         ratio = np.full((len(candidates), len(ids)), np.inf)
-        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
         for row, (body_id, first) in enumerate(candidates):
             since = sum(1 for f in frames if f >= first)
             L = np.minimum(np.minimum(run, since), c.assign_max_window)
@@ -428,17 +472,32 @@ class RigidBodyLevel:
                     poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m
                 )
                 ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
-            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
-            ratio[row, barred] = np.inf
-        order = np.argsort(ratio, axis=0)
-        cols = np.arange(len(ids))
-        best = ratio[order[0], cols]
-        second = ratio[order[1], cols] if len(candidates) > 1 else np.full(len(ids), np.inf)
-        # A track that two bodies explain about equally well (both still, or moving alike over the
-        # window) stays free until their motions tell them apart.
-        ok = (best < 1.0) & (second > c.assign_margin * best)
-        ids_of = np.array([body_id for body_id, _ in candidates])
-        return np.where(ok, ids_of[order[0]], -1)
+        return np.array([body_id for body_id, _ in candidates]), ratio
+
+    def _review_members(self) -> None:
+        """Free the members of moving bodies whose recent track their body no longer explains, or
+        another body explains ``assign_margin`` times better: features of a neighbouring part
+        that moved alike when the body was born, and leave it only slowly."""
+        if not self._bodies or len(self._history.frames) < self.config.assign_window:
+            return
+        ids = np.concatenate([b.members.ids for b in self._bodies])
+        if len(ids) == 0:
+            return
+        owner = np.concatenate([np.full(len(b.members), b.id) for b in self._bodies])
+        frames, pts, covs = self._history.tracks(ids)
+        present = ~np.isnan(pts[..., 0])
+        run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(ids)), bool)]), axis=0)
+        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
+        own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
+        other = np.where(ids_of[:, None] == owner[None], np.inf, ratio).min(axis=0)
+        margin = self.config.assign_margin
+        bad = np.isfinite(own) & ((own > 1.0) | ((other < 1.0) & (own > margin * other)))
+        if not bad.any():
+            return
+        for body in self._bodies:
+            leave = np.isin(body.members.ids, ids[bad & (owner == body.id)])
+            if leave.any():
+                self._note_freed(body.members.keep(~leave), body.id)
 
     def _join(self, body_id: int, ids: np.ndarray, frames: list[int], pts: np.ndarray) -> None:
         if body_id == STATIC_BODY:

@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
@@ -12,7 +15,7 @@ from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import kabsch, ransac_rigid
 
-__all__ = ["Birth", "find_births"]
+__all__ = ["Birth", "find_births", "largest_group"]
 
 
 @dataclass(frozen=True)
@@ -66,10 +69,10 @@ def find_births(
         ids = np.array(sorted(i for i, lab in labels.items() if lab == label and i in cand))
         if len(ids) < config.min_features:
             continue
-        frames, pts, _ = history.tracks(ids)
+        frames, pts, covs = history.tracks(ids)
         if len(frames) < 2:
             continue
-        births.extend(_births_in_segment(ids, frames, pts, stamps, config, rng))
+        births.extend(_births_in_segment(ids, frames, pts, covs, stamps, config, rng))
     return births
 
 
@@ -77,6 +80,7 @@ def _births_in_segment(
     ids: np.ndarray,
     frames: list[int],
     pts: np.ndarray,
+    covs: np.ndarray,
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
@@ -95,6 +99,15 @@ def _births_in_segment(
         counts = both.sum(axis=1)
         w0 = int(np.argmax(counts >= 0.8 * counts[:-1].max())) if len(frames) > 1 else 0
         idx = idx[both[w0]]
+        # Features still within their noise over the window are set aside: any rigid fit
+        # explains them (a static consensus would swallow a part's slow features near its hinge,
+        # a moving one would take a neighbour's), and they join a body once they have moved.
+        d = pts[-1, idx] - pts[w0, idx]
+        S = covs[-1, idx] + covs[w0, idx]
+        still = np.einsum("ni,ni->n", d, np.linalg.solve(S, d[..., None])[..., 0])
+        still = still < config.gate_chi2
+        remaining[idx[still]] = False
+        idx = idx[~still]
         if len(idx) < config.min_features:
             break
         p0, p1 = pts[w0, idx], pts[-1, idx]
@@ -105,10 +118,29 @@ def _births_in_segment(
         remaining[inl] = False
         if not _moved(fit.T, pts[w0, inl], config):
             continue
+        # a neighbouring part may move alike for a few frames: keep the connected group, the
+        # rest stays in play
+        inl = inl[largest_group(pts[-1, inl], config.link_m)]
+        remaining[idx[fit.inliers]] = True
+        remaining[inl] = False
+        if len(inl) < config.min_features:
+            continue
         birth = _trajectory(ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config)
         if birth is not None:
             out.append(birth)
     return out
+
+
+def largest_group(points: np.ndarray, link: float) -> np.ndarray:
+    """Mask (N,) of the largest group of points (N, 3) connected by steps of at most ``link``."""
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix(
+        (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points))
+    )
+    _, labels = connected_components(graph, directed=False)
+    return labels == np.bincount(labels).argmax()
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:

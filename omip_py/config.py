@@ -228,6 +228,11 @@ class RigidBodiesConfig:
     over the window to become a body."""
     birth_min_rotation_deg: float = 6.0
     """See ``birth_min_translation_m``."""
+    link_m: float = 0.08
+    """Features of one body are connected at this spacing (m): a newborn body keeps the largest
+    group of its consensus in which every feature lies this near another (a neighbouring part
+    moving alike for a few frames is left out), and a free feature joins a moving body only this
+    near one of its features."""
     birth_max_per_segment: int = 3
     """Rigid groups tried within one segment (a segment may hold static points and moving parts)."""
     birth_velocity_frames: int = 3
