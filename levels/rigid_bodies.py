@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
-from omip_py.levels.rigid_bodies_birth import Birth, find_births
+from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
@@ -428,12 +428,12 @@ class RigidBodyLevel:
 
     def _near_members(self, body: _Body, points: np.ndarray) -> np.ndarray:
         """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-        features (where its pose puts them)."""
+        features (where its pose puts them), or ``link_spacing`` times their spacing."""
         if len(body.members) == 0:
             return np.zeros(len(points), bool)
         where = se3.transform_points(body.est.pose, body.members.points_b)
         d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
-        return d <= self.config.link_m
+        return d <= link_distance(body.members.points_b, self.config)
 
     def _track_ratios(
         self,

@@ -15,7 +15,7 @@ from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import kabsch, ransac_rigid
 
-__all__ = ["Birth", "find_births", "largest_group"]
+__all__ = ["Birth", "find_births", "largest_group", "link_distance"]
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ def _births_in_segment(
             continue
         # a neighbouring part may move alike for a few frames: keep the connected group, the
         # rest stays in play
-        inl = inl[largest_group(pts[-1, inl], config.link_m)]
+        inl = inl[largest_group(pts[-1, inl], link_distance(pts[-1, inl], config))]
         remaining[idx[fit.inliers]] = True
         remaining[inl] = False
         if len(inl) < config.min_features:
@@ -129,6 +129,15 @@ def _births_in_segment(
         if birth is not None:
             out.append(birth)
     return out
+
+
+def link_distance(points: np.ndarray, config: RigidBodiesConfig) -> float:
+    """The distance (m) at which features (N, 3) of one body are taken to be connected:
+    ``link_m``, or ``link_spacing`` times their median nearest-neighbour distance if larger."""
+    if len(points) < 2:
+        return config.link_m
+    d, _ = cKDTree(points).query(points, k=2)
+    return max(config.link_m, config.link_spacing * float(np.median(d[:, 1])))
 
 
 def largest_group(points: np.ndarray, link: float) -> np.ndarray:

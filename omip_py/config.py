@@ -229,10 +229,13 @@ class RigidBodiesConfig:
     birth_min_rotation_deg: float = 6.0
     """See ``birth_min_translation_m``."""
     link_m: float = 0.08
-    """Features of one body are connected at this spacing (m): a newborn body keeps the largest
-    group of its consensus in which every feature lies this near another (a neighbouring part
-    moving alike for a few frames is left out), and a free feature joins a moving body only this
-    near one of its features."""
+    """Features of one body are connected at this spacing (m), or at ``link_spacing`` times their
+    median nearest-neighbour distance if larger: a newborn body keeps the largest group of its
+    consensus in which every feature lies this near another (a neighbouring part moving alike for
+    a few frames is left out), and a free feature joins a moving body only this near one of its
+    features."""
+    link_spacing: float = 3.0
+    """See ``link_m``: the link in units of the features' median nearest-neighbour distance."""
     birth_max_per_segment: int = 3
     """Rigid groups tried within one segment (a segment may hold static points and moving parts)."""
     birth_velocity_frames: int = 3
