@@ -282,3 +282,62 @@ def segmentation_scores(scene: Scene, bs: BodySet) -> tuple[np.ndarray, np.ndarr
             precision[c] = overlap[r, c] / body_size[r]
             recall[c] = overlap[r, c] / sizes[c]
     return precision, recall
+
+
+# ---------------------------------------------------------------------------------------------
+# the synthetic scenes' ideal point tracks (omip_py.synth.point_tracks)
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class TrackedBody:
+    """One body over a run on point tracks: its true part (majority of its features at its last
+    frame), the frames it was output, and its last state."""
+
+    part: int
+    frames: list[int]
+    last: object  # BodyState
+
+
+def run_point_tracks(level, name: str, frames: int = 120, seed: int = 0, noise_m: float = 0.002,
+                     lost_per_frame: float = 0.01):
+    """Run the level over a scene's ideal point tracks (static camera, isotropic noise).
+
+    Returns:
+        The scene's SceneTruth and a dict body id -> TrackedBody.
+    """
+    from omip_py.synth import SynthOptions, point_tracks, scene_truth
+
+    opts = SynthOptions(frames=frames, seed=seed)
+    tracks = point_tracks(name, opts, n_points=300, noise_m=noise_m, lost_per_frame=lost_per_frame)
+    truth = scene_truth(name, opts)
+    label = dict(zip(tracks.ids.tolist(), tracks.labels.tolist(), strict=True))
+    stamps = tracks.stamps - tracks.stamps[0]
+    prev: set[int] = set()
+    bodies: dict[int, TrackedBody] = {}
+    for k in range(frames):
+        ids, pos, _ = tracks.at(k, camera0=False)
+        cur = set(ids.tolist())
+        new = np.array(sorted(cur - prev), np.int64)
+        lost = np.array(sorted(prev - cur), np.int64)
+        cov = np.tile(np.eye(3) * max(noise_m, 1e-4) ** 2, (len(ids), 1, 1))
+        fs = FeatureSet(k, float(stamps[k]), ids, INTRINSICS.project(pos), pos, cov,
+                        np.where(np.isin(ids, new), 0, 1), np.zeros(len(ids), bool), new, lost)
+        bs = level.correct(fs, None)
+        level.predict(float(stamps[k]) + 1.0 / FPS)
+        prev = cur
+        for b in bs.bodies[1:]:
+            votes = np.bincount([label[i] for i in b.feature_ids.tolist()])
+            tb = bodies.setdefault(b.id, TrackedBody(int(votes.argmax()), [], b))
+            tb.part, tb.last = int(votes.argmax()), b
+            tb.frames.append(k)
+    return truth, bodies
+
+
+def final_pose_error(truth, tb: TrackedBody) -> tuple[float, float]:
+    """Error of a body's last pose against the true T_c0_part of its part at that frame: the
+    displacement (mm) of the part's centre and the rotation (degrees)."""
+    k = tb.frames[-1]
+    T_true = truth.T_c0_part[tb.part, k]
+    c = truth.centers[tb.part]
+    d = se3.transform_points(tb.last.pose, c[None]) - se3.transform_points(T_true, c[None])
+    return 1000.0 * float(np.linalg.norm(d)), float(np.degrees(se3.pose_error(tb.last.pose,
+                                                                             T_true)[1]))

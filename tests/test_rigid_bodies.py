@@ -12,9 +12,11 @@ from rigid_helpers import (
     Tracker,
     body_part,
     centroid_error,
+    final_pose_error,
     make_scene,
     pose_errors,
     run_level,
+    run_point_tracks,
     segmentation_scores,
 )
 
@@ -60,6 +62,39 @@ def test_bodies_are_born_segmented_and_tracked_in_static_scenes(name):
         assert np.mean(r["rot"]) < 1.2
     precision, recall = segmentation_scores(scene, out[-1])
     assert precision.min() > 0.95 and recall.min() > 0.85
+
+
+def _movable_frame(joint) -> int:
+    """First frame at which a part has moved enough to be born (6 degrees or 3 cm)."""
+    c = RigidBodiesConfig()
+    need = np.radians(c.birth_min_rotation_deg) if joint.type == "revolute" else (
+        c.birth_min_translation_m
+    )
+    return int(np.argmax(np.abs(joint.values) >= need))
+
+
+@pytest.mark.parametrize("name", ["door", "lid", "cabinet", "chain"])
+def test_bodies_on_point_tracks_hold_the_whole_motion_of_their_parts(name):
+    """On a scene's ideal point tracks (120 frames, 2 mm noise, 1 % of the features lost a frame)
+    every moving part becomes one body, born soon after it has moved enough, never split or born
+    again, whose pose at the end is the part's true motion since the first frame: the motion made
+    before its birth included (and, for the lid on the box of ``chain``, the box's motion it rode
+    on)."""
+    truth, bodies = run_point_tracks(_level(), name)
+    moving = [j.child for j in truth.joints]
+    by_part = {}
+    for tb in bodies.values():
+        by_part.setdefault(tb.part, []).append(tb)
+    assert sorted(by_part) == moving, "one body per moving part, none on the static scene"
+    for joint in truth.joints:
+        (tb,) = by_part[joint.child]
+        assert tb.frames == list(range(tb.frames[0], truth.n_frames)), "never lost or re-born"
+        # the part moves enough within a few frames; segmentation runs every 5 frames
+        latency = tb.frames[0] - _movable_frame(joint)
+        assert latency <= 2 * RigidBodiesConfig().segment_every, f"born {latency} frames late"
+        assert tb.last.first_frame <= joint.onset, "the trajectory starts while the part rests"
+        centre_mm, rot_deg = final_pose_error(truth, tb)
+        assert centre_mm < 8.0 and rot_deg < 1.5, (centre_mm, rot_deg)
 
 
 def test_moving_camera_known_pose_is_as_accurate_as_a_static_camera():
