@@ -43,6 +43,7 @@ __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
 STATIC_BODY = 0
 _DEFAULT_DT = 1.0 / 30.0
+_SURFACE_POINTS = 400
 
 
 @dataclass
@@ -92,6 +93,21 @@ class _Body:
     winner: str = "constant_velocity"
     low_frames: int = 0
     fallbacks: int = 0
+    seen: tuple[int, np.ndarray] | None = None
+    """The last frame at which features supported the body, and its pose then."""
+    surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Body-frame coordinates of features it has held (the latest ``_SURFACE_POINTS``): where to
+    recognise the part when it comes back after its retirement."""
+
+    def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
+        self.members.add(ids, points_b)
+        self.surface = np.concatenate([self.surface, points_b])[-_SURFACE_POINTS:]
+
+    def seen_pose_at(self, frame: int) -> np.ndarray:
+        """The pose at a frame, held at the last one seen after it (no coasting)."""
+        if self.seen is not None and frame >= self.seen[0]:
+            return self.seen[1]
+        return self.pose_at(frame)
 
     def pose_at(self, frame: int) -> np.ndarray:
         if frame < self.first_frame:
@@ -135,6 +151,7 @@ class RigidBodyLevel:
         self._stamps: dict[int, float] = {}
         self._static = _Members()
         self._bodies: list[_Body] = []
+        self._dormant: list[_Body] = []
         self._next_id = 1
         self._frame: int | None = None
         self._stamp: float | None = None
@@ -285,6 +302,7 @@ class RigidBodyLevel:
                 body.fallbacks += 1
         body.est, body.winner = est, name
         body.poses[k] = est.pose
+        body.seen = (k, est.pose)
         for f in [f for f in body.poses if f < k - c.history_frames]:
             del body.poses[f]
         m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
@@ -361,6 +379,8 @@ class RigidBodyLevel:
         for body in self._bodies:
             if body.low_frames >= self.config.retire_after_frames:
                 self._note_freed(body.members.ids, body.id)
+                body.members = _Members()
+                self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
             else:
                 keep.append(body)
         self._bodies = keep
@@ -506,7 +526,7 @@ class RigidBodyLevel:
         body = next(b for b in self._bodies if b.id == body_id)
         poses = np.stack([body.pose_at(f) for f in frames])
         q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
-        body.members.add(ids, q.mean(axis=0))
+        body.add_members(ids, q.mean(axis=0))
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
@@ -538,7 +558,7 @@ class RigidBodyLevel:
         for existing in self._bodies:
             if self._same_motion(birth, existing):
                 T_b_birth = se3.inverse(existing.pose_at(birth.first_frame))
-                existing.members.add(ids, se3.transform_points(T_b_birth, points_b))
+                existing.add_members(ids, se3.transform_points(T_b_birth, points_b))
                 return
         first, poses = birth.first_frame, dict(zip(birth.frames, birth.poses, strict=True))
         twist = birth.twist
@@ -552,6 +572,26 @@ class RigidBodyLevel:
             twist = se3.adjoint(se3.inverse(T_carry)) @ twist
             poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
             first = carrier.first_frame
+        returning = None if carrier is not None else self._returning(points_b, birth.first_frame)
+        if returning is not None:
+            # A retired body's part back in view, where the body was last seen: it is the same
+            # body, and the motion it made before it was lost stays in its pose.
+            T_last = returning.seen_pose_at(birth.first_frame)
+            points_b = se3.transform_points(se3.inverse(T_last), points_b)
+            poses = {f: T @ T_last for f, T in poses.items()}
+            twist = se3.adjoint(se3.inverse(T_last)) @ twist
+            poses.update(
+                {f: returning.seen_pose_at(f) for f in returning.poses if f < birth.first_frame}
+            )
+            self._dormant = [b for b in self._dormant if b is not returning]
+            returning.est = BodyEstimate(
+                poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
+            )
+            returning.members, returning.poses, returning.low_frames = _Members(), poses, 0
+            returning.add_members(ids, points_b)
+            self._bodies.append(returning)
+            self._bodies.sort(key=lambda b: b.id)
+            return
         body = _Body(
             id=self._next_id,
             first_frame=first,
@@ -561,9 +601,23 @@ class RigidBodyLevel:
             members=_Members(),
             poses=poses,
         )
-        body.members.add(ids, points_b)
+        body.add_members(ids, points_b)
         self._next_id += 1
         self._bodies.append(body)
+
+    def _returning(self, points: np.ndarray, frame: int) -> _Body | None:
+        """The retired body on whose surface, where it was last seen, most of these points (K, 3)
+        lie at ``frame`` (camera0), or None."""
+        best, best_frac = None, 0.5
+        for body in self._dormant:
+            if len(body.surface) < 3:
+                continue
+            T = body.seen_pose_at(frame)
+            d, _ = cKDTree(se3.transform_points(T, body.surface)).query(points, k=1)
+            frac = float(np.mean(d <= link_distance(body.surface, self.config)))
+            if frac > best_frac:
+                best, best_frac = body, frac
+        return best
 
     def _carrier(self, ids: np.ndarray, first_frame: int) -> _Body | None:
         """The moving body most of these features belonged to at ``first_frame`` (freed from it

@@ -97,6 +97,49 @@ def test_bodies_on_point_tracks_hold_the_whole_motion_of_their_parts(name):
         assert centre_mm < 8.0 and rot_deg < 1.5, (centre_mm, rot_deg)
 
 
+def test_a_part_lost_from_view_comes_back_as_the_same_body_with_its_motion():
+    """The door opens 21.6 degrees and stops; its features are then out of view for 18 frames
+    (the body is retired), come back as new features while it rests, and it opens again: the
+    body found again is the same one, and its pose holds the first opening too."""
+    stop, hidden, resume, frames = 26, (28, 46), 50, 80
+    hinge = np.array([0.05, 0.0, 1.45])
+    twist = np.array([0.0, 1.0, 0.0, *(-np.cross([0.0, 1.0, 0.0], hinge))])
+
+    def angle(k: int) -> float:
+        opened = 1.2 * (min(k, stop) - ONSET) if k > ONSET else 0.0
+        return opened + (1.2 * (k - resume) if k > resume else 0.0)
+
+    scene = make_scene("door", frames=frames)
+    door = dataclasses.replace(
+        scene.parts[1], motion=lambda k: se3.exp(twist * np.radians(angle(k)))
+    )
+    scene = dataclasses.replace(scene, parts=[scene.parts[0], door])
+    level = _level()
+    tracker = Tracker(scene)
+    pred, door_ids = None, []
+    for k in range(frames):
+        if k == hidden[1]:
+            scene.replace(np.flatnonzero(scene.labels == 1))
+        fs = tracker.frame(k, pred)
+        if hidden[0] <= k < hidden[1]:
+            keep = np.array([scene.label_of[i] == 0 for i in fs.ids.tolist()])
+            fs = dataclasses.replace(
+                fs, ids=fs.ids[keep], pixels=fs.pixels[keep], points=fs.points[keep],
+                covariances=fs.covariances[keep], ages=fs.ages[keep],
+                off_prediction=fs.off_prediction[keep],
+                new_ids=fs.new_ids[np.isin(fs.new_ids, fs.ids[keep])],
+            )
+        bs = level.correct(fs, None)
+        pred = level.predict((k + 1) / FPS)
+        door_ids.append({b.id for b in bs.bodies[1:] if body_part(scene, b) == 1})
+    assert door_ids[hidden[0] - 1] == {1} and door_ids[-1] == {1}, "found again as body 1"
+    assert set().union(*door_ids) == {1}, "never a second body on the door"
+    body = bs.body(1)
+    _, rot = pose_errors(scene, body, frames - 1)
+    assert body.first_frame <= ONSET and rot < 1.5, (body.first_frame, rot)
+    assert centroid_error(scene, body, frames - 1) < 10.0
+
+
 def test_moving_camera_known_pose_is_as_accurate_as_a_static_camera():
     static = make_scene("drawer", frames=45, camera="static", lost_per_frame=0.01)
     moving = make_scene("drawer", frames=45, camera="moving", lost_per_frame=0.01)
