@@ -541,7 +541,13 @@ class RigidBodyLevel:
             return
         segmentation = self._segmenter.segment()
         births = find_births(
-            segmentation, ids[cand], self._history, self._stamps, self.config, self._rng
+            segmentation,
+            ids[cand],
+            self._history,
+            self._stamps,
+            self.config,
+            self._rng,
+            known=lambda p, f: self._returning(p, f) is not None,
         )
         for birth in births:
             self._birth(birth, k)

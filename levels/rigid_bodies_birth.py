@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,7 @@ def find_births(
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
+    known: Callable[[np.ndarray, int], bool] | None = None,
 ) -> list[Birth]:
     """New bodies among the segments.
 
@@ -58,6 +60,9 @@ def find_births(
         stamps: frame index -> time (s) of the held frames.
         config: thresholds (minimum size, motion, RANSAC).
         rng: seeded generator.
+        known: tells whether points (K, 3) in camera0 at a frame lie on a body seen before (a
+            retired one); such a group needs only to have moved above its noise, not the
+            ``birth_min_*`` motion.
 
     Returns:
         One Birth per segment (or per moving subset of a segment) that moved rigidly above noise.
@@ -72,7 +77,9 @@ def find_births(
         frames, pts, covs = history.tracks(ids)
         if len(frames) < 2:
             continue
-        births.extend(_births_in_segment(ids, frames, pts, covs, stamps, config, rng))
+        births.extend(
+            _births_in_segment(ids, frames, pts, covs, stamps, config, rng, known)
+        )
     return births
 
 
@@ -84,6 +91,7 @@ def _births_in_segment(
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
+    known: Callable[[np.ndarray, int], bool] | None = None,
 ) -> list[Birth]:
     present_all = ~np.isnan(pts[..., 0])
     out: list[Birth] = []
@@ -116,7 +124,9 @@ def _births_in_segment(
             break
         inl = idx[fit.inliers]
         remaining[inl] = False
-        if not _moved(fit.T, pts[w0, inl], config):
+        if not _moved(fit.T, pts[w0, inl], config) and not (
+            known is not None and known(pts[w0, inl], frames[w0])
+        ):
             continue
         # a neighbouring part may move alike for a few frames: keep the connected group, the
         # rest stays in play
