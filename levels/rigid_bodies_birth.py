@@ -128,13 +128,13 @@ def _births_in_segment(
             known is not None and known(pts[w0, inl], frames[w0])
         ):
             continue
-        # a neighbouring part may move alike for a few frames: keep the connected group, the
-        # rest stays in play
-        inl = inl[largest_group(pts[-1, inl], link_distance(pts[-1, inl], config))]
-        remaining[idx[fit.inliers]] = True
-        remaining[inl] = False
-        if len(inl) < config.min_features:
-            continue
+        # A neighbouring part may move alike for a few frames: the connected group founds the
+        # body when it is big enough to be one, the rest stays in play. (Sparse features on a
+        # large part need not be connected at the link scale; they are not split.)
+        group = largest_group(pts[-1, inl], link_distance(pts[-1, inl], config))
+        if group.sum() >= config.min_features:
+            remaining[inl[~group]] = True
+            inl = inl[group]
         birth = _trajectory(ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config)
         if birth is not None:
             out.append(birth)
