@@ -26,11 +26,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
-from omip_py.levels.rigid_bodies_birth import Birth, find_births
+from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
@@ -42,6 +43,7 @@ __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
 STATIC_BODY = 0
 _DEFAULT_DT = 1.0 / 30.0
+_SURFACE_POINTS = 400
 
 
 @dataclass
@@ -91,6 +93,21 @@ class _Body:
     winner: str = "constant_velocity"
     low_frames: int = 0
     fallbacks: int = 0
+    seen: tuple[int, np.ndarray] | None = None
+    """The last frame at which features supported the body, and its pose then."""
+    surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Body-frame coordinates of features it has held (the latest ``_SURFACE_POINTS``): where to
+    recognise the part when it comes back after its retirement."""
+
+    def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
+        self.members.add(ids, points_b)
+        self.surface = np.concatenate([self.surface, points_b])[-_SURFACE_POINTS:]
+
+    def seen_pose_at(self, frame: int) -> np.ndarray:
+        """The pose at a frame, held at the last one seen after it (no coasting)."""
+        if self.seen is not None and frame >= self.seen[0]:
+            return self.seen[1]
+        return self.pose_at(frame)
 
     def pose_at(self, frame: int) -> np.ndarray:
         if frame < self.first_frame:
@@ -134,6 +151,7 @@ class RigidBodyLevel:
         self._stamps: dict[int, float] = {}
         self._static = _Members()
         self._bodies: list[_Body] = []
+        self._dormant: list[_Body] = []
         self._next_id = 1
         self._frame: int | None = None
         self._stamp: float | None = None
@@ -185,6 +203,7 @@ class RigidBodyLevel:
             self._correct_static(row, z, C, np.asarray(features.off_prediction, bool))
             for body in self._bodies:
                 self._correct_body(body, k, row, z, C, prediction, dt)
+            self._review_members()
             self._retire()
             self._assign_free(k, ids)
             self._segment_and_birth(k, ids, z, C)
@@ -283,6 +302,7 @@ class RigidBodyLevel:
                 body.fallbacks += 1
         body.est, body.winner = est, name
         body.poses[k] = est.pose
+        body.seen = (k, est.pose)
         for f in [f for f in body.poses if f < k - c.history_frames]:
             del body.poses[f]
         m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
@@ -359,6 +379,8 @@ class RigidBodyLevel:
         for body in self._bodies:
             if body.low_frames >= self.config.retire_after_frames:
                 self._note_freed(body.members.ids, body.id)
+                body.members = _Members()
+                self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
             else:
                 keep.append(body)
         self._bodies = keep
@@ -394,10 +416,8 @@ class RigidBodyLevel:
     ) -> np.ndarray:
         """The body that explains each feature's track, or -1.
 
-        Each body is tested over the feature's track since the body's first frame (at most
-        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
-        that move alike for a few frames. The track chi-square, relative to its gate, must pass,
-        and the second-best body must do ``assign_margin`` times worse.
+        The track chi-square (``_track_ratios``), relative to its gate, must pass, and the
+        second-best body must do ``assign_margin`` times worse.
 
         Args:
             ids: feature ids (M,).
@@ -409,11 +429,55 @@ class RigidBodyLevel:
             Owner body id (M,) or -1.
         """
         c = self.config
+        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
+        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
+        bodies = {b.id: b for b in self._bodies}
+        for row, body_id in enumerate(ids_of.tolist()):
+            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
+            if body_id != STATIC_BODY:
+                barred |= ~self._near_members(bodies[body_id], pts[-1])
+            ratio[row, barred] = np.inf
+        order = np.argsort(ratio, axis=0)
+        cols = np.arange(len(ids))
+        best = ratio[order[0], cols]
+        second = ratio[order[1], cols] if len(ids_of) > 1 else np.full(len(ids), np.inf)
+        # A track that two bodies explain about equally well (both still, or moving alike over the
+        # window) stays free until their motions tell them apart.
+        ok = (best < 1.0) & (second > c.assign_margin * best)
+        return np.where(ok, ids_of[order[0]], -1)
+
+    def _near_members(self, body: _Body, points: np.ndarray) -> np.ndarray:
+        """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
+        features (where its pose puts them), or ``link_spacing`` times their spacing."""
+        if len(body.members) == 0:
+            return np.zeros(len(points), bool)
+        where = se3.transform_points(body.est.pose, body.members.points_b)
+        d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
+        return d <= link_distance(body.members.points_b, self.config)
+
+    def _track_ratios(
+        self,
+        ids: np.ndarray,
+        frames: list[int],
+        pts: np.ndarray,
+        covs: np.ndarray,
+        run: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """How well every body (the static one first) explains each feature's recent track.
+
+        Each body is tested over the feature's track since the body's first frame (at most
+        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
+        that move alike for a few frames.
+
+        Returns:
+            The body ids (B,) and the track chi-square over its gate (B, M): below 1 the body
+            explains the track (inf: track too short to tell).
+        """
+        c = self.config
         candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
         candidates += [(b.id, b.first_frame) for b in self._bodies]
         bodies = {b.id: b for b in self._bodies}
         ratio = np.full((len(candidates), len(ids)), np.inf)
-        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
         for row, (body_id, first) in enumerate(candidates):
             since = sum(1 for f in frames if f >= first)
             L = np.minimum(np.minimum(run, since), c.assign_max_window)
@@ -428,17 +492,32 @@ class RigidBodyLevel:
                     poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m
                 )
                 ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
-            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
-            ratio[row, barred] = np.inf
-        order = np.argsort(ratio, axis=0)
-        cols = np.arange(len(ids))
-        best = ratio[order[0], cols]
-        second = ratio[order[1], cols] if len(candidates) > 1 else np.full(len(ids), np.inf)
-        # A track that two bodies explain about equally well (both still, or moving alike over the
-        # window) stays free until their motions tell them apart.
-        ok = (best < 1.0) & (second > c.assign_margin * best)
-        ids_of = np.array([body_id for body_id, _ in candidates])
-        return np.where(ok, ids_of[order[0]], -1)
+        return np.array([body_id for body_id, _ in candidates]), ratio
+
+    def _review_members(self) -> None:
+        """Free the members of moving bodies whose recent track their body no longer explains, or
+        another body explains ``assign_margin`` times better: features of a neighbouring part
+        that moved alike when the body was born, and leave it only slowly."""
+        if not self._bodies or len(self._history.frames) < self.config.assign_window:
+            return
+        ids = np.concatenate([b.members.ids for b in self._bodies])
+        if len(ids) == 0:
+            return
+        owner = np.concatenate([np.full(len(b.members), b.id) for b in self._bodies])
+        frames, pts, covs = self._history.tracks(ids)
+        present = ~np.isnan(pts[..., 0])
+        run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(ids)), bool)]), axis=0)
+        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
+        own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
+        other = np.where(ids_of[:, None] == owner[None], np.inf, ratio).min(axis=0)
+        margin = self.config.assign_margin
+        bad = np.isfinite(own) & ((own > 1.0) | ((other < 1.0) & (own > margin * other)))
+        if not bad.any():
+            return
+        for body in self._bodies:
+            leave = np.isin(body.members.ids, ids[bad & (owner == body.id)])
+            if leave.any():
+                self._note_freed(body.members.keep(~leave), body.id)
 
     def _join(self, body_id: int, ids: np.ndarray, frames: list[int], pts: np.ndarray) -> None:
         if body_id == STATIC_BODY:
@@ -447,7 +526,7 @@ class RigidBodyLevel:
         body = next(b for b in self._bodies if b.id == body_id)
         poses = np.stack([body.pose_at(f) for f in frames])
         q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
-        body.members.add(ids, q.mean(axis=0))
+        body.add_members(ids, q.mean(axis=0))
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
@@ -462,7 +541,13 @@ class RigidBodyLevel:
             return
         segmentation = self._segmenter.segment()
         births = find_births(
-            segmentation, ids[cand], self._history, self._stamps, self.config, self._rng
+            segmentation,
+            ids[cand],
+            self._history,
+            self._stamps,
+            self.config,
+            self._rng,
+            known=lambda p, f: self._returning(p, f) is not None,
         )
         for birth in births:
             self._birth(birth, k)
@@ -479,19 +564,80 @@ class RigidBodyLevel:
         for existing in self._bodies:
             if self._same_motion(birth, existing):
                 T_b_birth = se3.inverse(existing.pose_at(birth.first_frame))
-                existing.members.add(ids, se3.transform_points(T_b_birth, points_b))
+                existing.add_members(ids, se3.transform_points(T_b_birth, points_b))
                 return
-        pose = birth.poses[-1]
+        first, poses = birth.first_frame, dict(zip(birth.frames, birth.poses, strict=True))
+        twist = birth.twist
+        carrier = self._carrier(ids, birth.first_frame)
+        if carrier is not None:
+            # The features rode on the carrier until they moved against it (a lid on a sliding
+            # box): the body's motion before its trajectory is the carrier's.
+            T_carry = carrier.pose_at(birth.first_frame)
+            points_b = se3.transform_points(se3.inverse(T_carry), points_b)
+            poses = {f: T @ T_carry for f, T in poses.items()}
+            twist = se3.adjoint(se3.inverse(T_carry)) @ twist
+            poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
+            first = carrier.first_frame
+        returning = None if carrier is not None else self._returning(points_b, birth.first_frame)
+        if returning is not None:
+            # A retired body's part back in view, where the body was last seen: it is the same
+            # body, and the motion it made before it was lost stays in its pose.
+            T_last = returning.seen_pose_at(birth.first_frame)
+            points_b = se3.transform_points(se3.inverse(T_last), points_b)
+            poses = {f: T @ T_last for f, T in poses.items()}
+            twist = se3.adjoint(se3.inverse(T_last)) @ twist
+            poses.update(
+                {f: returning.seen_pose_at(f) for f in returning.poses if f < birth.first_frame}
+            )
+            self._dormant = [b for b in self._dormant if b is not returning]
+            returning.est = BodyEstimate(
+                poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
+            )
+            returning.members, returning.poses, returning.low_frames = _Members(), poses, 0
+            returning.add_members(ids, points_b)
+            self._bodies.append(returning)
+            self._bodies.sort(key=lambda b: b.id)
+            return
         body = _Body(
             id=self._next_id,
-            first_frame=birth.first_frame,
-            est=BodyEstimate(pose, birth.twist, self._reset_cov(points_b.mean(axis=0))),
+            first_frame=first,
+            est=BodyEstimate(
+                poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
+            ),
             members=_Members(),
-            poses={f: T for f, T in zip(birth.frames, birth.poses, strict=True)},
+            poses=poses,
         )
-        body.members.add(ids, points_b)
+        body.add_members(ids, points_b)
         self._next_id += 1
         self._bodies.append(body)
+
+    def _returning(self, points: np.ndarray, frame: int) -> _Body | None:
+        """The retired body on whose surface, where it was last seen, most of these points (K, 3)
+        lie at ``frame`` (camera0), or None."""
+        best, best_frac = None, 0.5
+        for body in self._dormant:
+            if len(body.surface) < 3:
+                continue
+            T = body.seen_pose_at(frame)
+            d, _ = cKDTree(se3.transform_points(T, body.surface)).query(points, k=1)
+            frac = float(np.mean(d <= link_distance(body.surface, self.config)))
+            if frac > best_frac:
+                best, best_frac = body, frac
+        return best
+
+    def _carrier(self, ids: np.ndarray, first_frame: int) -> _Body | None:
+        """The moving body most of these features belonged to at ``first_frame`` (freed from it
+        since), or None."""
+        votes: dict[int, int] = {}
+        for i in ids.tolist():
+            body_id, frame = self._freed_from.get(int(i), (STATIC_BODY, -1))
+            if body_id != STATIC_BODY and frame > first_frame:
+                votes[body_id] = votes.get(body_id, 0) + 1
+        alive = {b.id: b for b in self._bodies}
+        best = max((v, b) for b, v in votes.items() if b in alive) if votes else None
+        if best is None or best[0] <= len(ids) // 2 or best[1] not in alive:
+            return None
+        return alive[best[1]]
 
     def _same_motion(self, birth: Birth, body: _Body) -> bool:
         """True when an existing body moved like the newborn over its window (at its centroid)."""

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
@@ -12,7 +16,7 @@ from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import kabsch, ransac_rigid
 
-__all__ = ["Birth", "find_births"]
+__all__ = ["Birth", "find_births", "largest_group", "link_distance"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,7 @@ def find_births(
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
+    known: Callable[[np.ndarray, int], bool] | None = None,
 ) -> list[Birth]:
     """New bodies among the segments.
 
@@ -55,6 +60,9 @@ def find_births(
         stamps: frame index -> time (s) of the held frames.
         config: thresholds (minimum size, motion, RANSAC).
         rng: seeded generator.
+        known: tells whether points (K, 3) in camera0 at a frame lie on a body seen before (a
+            retired one); such a group needs only to have moved above its noise, not the
+            ``birth_min_*`` motion.
 
     Returns:
         One Birth per segment (or per moving subset of a segment) that moved rigidly above noise.
@@ -69,7 +77,9 @@ def find_births(
         frames, pts, covs = history.tracks(ids)
         if len(frames) < 2:
             continue
-        births.extend(_births_in_segment(ids, frames, pts, covs, stamps, config, rng))
+        births.extend(
+            _births_in_segment(ids, frames, pts, covs, stamps, config, rng, known)
+        )
     return births
 
 
@@ -81,6 +91,7 @@ def _births_in_segment(
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
+    known: Callable[[np.ndarray, int], bool] | None = None,
 ) -> list[Birth]:
     present_all = ~np.isnan(pts[..., 0])
     out: list[Birth] = []
@@ -96,6 +107,15 @@ def _births_in_segment(
         counts = both.sum(axis=1)
         w0 = int(np.argmax(counts >= 0.8 * counts[:-1].max())) if len(frames) > 1 else 0
         idx = idx[both[w0]]
+        # Features still within their noise over the window are set aside: any rigid fit
+        # explains them (a static consensus would swallow a part's slow features near its hinge,
+        # a moving one would take a neighbour's), and they join a body once they have moved.
+        d = pts[-1, idx] - pts[w0, idx]
+        S = covs[-1, idx] + covs[w0, idx]
+        still = np.einsum("ni,ni->n", d, np.linalg.solve(S, d[..., None])[..., 0])
+        still = still < config.gate_chi2
+        remaining[idx[still]] = False
+        idx = idx[~still]
         if len(idx) < config.min_features:
             break
         p0, p1 = pts[w0, idx], pts[-1, idx]
@@ -104,7 +124,9 @@ def _births_in_segment(
             break
         inl = idx[fit.inliers]
         remaining[inl] = False
-        if not _moved(fit.T, pts[w0, inl], config):
+        if not _moved(fit.T, pts[w0, inl], config) and not (
+            known is not None and known(pts[w0, inl], frames[w0])
+        ):
             continue
         # The consensus of a moving part can take in still points that its motion happens to
         # pass near (a screw about an axis through them). Measured on the bundled sample
@@ -130,12 +152,40 @@ def _births_in_segment(
         inl = inl[moving]
         if len(inl) < config.min_features:
             continue
+        # A neighbouring part may move alike for a few frames: the connected group founds the
+        # body when it is big enough to be one, the rest stays in play. (Sparse features on a
+        # large part need not be connected at the link scale; they are not split.)
+        group = largest_group(pts[-1, inl], link_distance(pts[-1, inl], config))
+        if group.sum() >= config.min_features:
+            remaining[inl[~group]] = True
+            inl = inl[group]
         birth = _trajectory(
-            ids[inl], frames[w0:], pts[w0:, inl], present_all[w0:, inl], stamps, config
+            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config
         )
         if birth is not None:
             out.append(birth)
     return out
+
+
+def link_distance(points: np.ndarray, config: RigidBodiesConfig) -> float:
+    """The distance (m) at which features (N, 3) of one body are taken to be connected:
+    ``link_m``, or ``link_spacing`` times their median nearest-neighbour distance if larger."""
+    if len(points) < 2:
+        return config.link_m
+    d, _ = cKDTree(points).query(points, k=2)
+    return max(config.link_m, config.link_spacing * float(np.median(d[:, 1])))
+
+
+def largest_group(points: np.ndarray, link: float) -> np.ndarray:
+    """Mask (N,) of the largest group of points (N, 3) connected by steps of at most ``link``."""
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix(
+        (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points))
+    )
+    _, labels = connected_components(graph, directed=False)
+    return labels == np.bincount(labels).argmax()
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:
@@ -150,29 +200,71 @@ def _trajectory(
     frames: list[int],
     pts: np.ndarray,
     present: np.ndarray,
+    w0: int,
     stamps: dict[int, float],
     config: RigidBodiesConfig,
 ) -> Birth | None:
-    """Fit the pose at every frame of the window, drop features inconsistent with it anywhere."""
+    """Fit the pose at every frame of the window from ``w0``, drop features inconsistent with it
+    anywhere, then carry the trajectory back over the earlier frames in which enough of the
+    features were tracked: the motion the part already made before the window (its young features
+    were detected during the motion) belongs to the body. The body frame is camera0 at the first
+    frame of the trajectory, before which the body is taken to be at rest."""
     good = np.ones(len(ids), bool)
-    poses = np.tile(np.eye(4), (len(frames), 1, 1))
+    W = len(frames) - w0
+    poses = np.tile(np.eye(4), (W, 1, 1))
+    p_w, pr_w = pts[w0:], present[w0:]
     for _ in range(2):
-        for w in range(1, len(frames)):
-            m = good & present[w]
+        for w in range(1, W):
+            m = good & pr_w[w]
             if m.sum() >= 3:
-                poses[w] = kabsch(pts[0, m], pts[w, m])
+                poses[w] = kabsch(p_w[0, m], p_w[w, m])
             else:
                 poses[w] = poses[w - 1]
-        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], pts[0]) + poses[:, None, :3, 3]
-        err = np.linalg.norm(pts - pred, axis=2)
-        bad = np.nanmax(np.where(present, err, 0.0), axis=0) > config.ransac_threshold_m
+        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], p_w[0]) + poses[:, None, :3, 3]
+        err = np.linalg.norm(p_w - pred, axis=2)
+        bad = np.nanmax(np.where(pr_w, err, 0.0), axis=0) > config.ransac_threshold_m
         good &= ~bad
         if good.sum() < config.min_features:
             return None
-    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
-    q = np.where(present[..., None], q, np.nan)
+    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
+    q = np.where(pr_w[..., None], q, np.nan)
     points_b = np.nanmean(q[:, good], axis=0)
+    earlier = _earlier_poses(points_b, pts[:w0, good], present[:w0, good], config)
+    poses = np.concatenate([earlier, poses])
+    frames = list(frames[w0 - len(earlier) :])
+    if len(earlier):
+        # re-base: the body frame is camera0 at the first frame of the trajectory
+        T0 = poses[0]
+        points_b = se3.transform_points(T0, points_b)
+        poses = poses @ se3.inverse(T0)[None]
     m = min(config.birth_velocity_frames, len(frames) - 1)
     dt = stamps[frames[-1]] - stamps[frames[-1 - m]]
     twist = se3.log(se3.inverse(poses[-1 - m]) @ poses[-1]) / dt if dt > 0 else np.zeros(6)
-    return Birth(ids[good], points_b, list(frames), poses, twist)
+    return Birth(ids[good], points_b, frames, poses, twist)
+
+
+def _earlier_poses(
+    points_b: np.ndarray, pts: np.ndarray, present: np.ndarray, config: RigidBodiesConfig
+) -> np.ndarray:
+    """Poses (E, 4, 4) of the body at the last E frames before its window, going back while
+    enough of its features were tracked and agree on a rigid pose.
+
+    Args:
+        points_b: body-frame coordinates (K, 3) of the features.
+        pts: their positions (W0, K, 3) in the earlier frames (NaN: unseen).
+        present: (W0, K) bool.
+        config: minimum support and inlier threshold.
+    """
+    need = max(6, config.min_features // 2)
+    out: list[np.ndarray] = []
+    for w in range(len(pts) - 1, -1, -1):
+        m = present[w]
+        if m.sum() < need:
+            break
+        fit = ransac_rigid(
+            points_b[m], pts[w, m], config.ransac_threshold_m, 20, np.random.default_rng(w)
+        )
+        if fit.n_inliers < max(need, 0.8 * m.sum()):
+            break
+        out.append(fit.T)
+    return np.stack(out[::-1]) if out else np.zeros((0, 4, 4))

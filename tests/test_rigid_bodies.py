@@ -12,9 +12,11 @@ from rigid_helpers import (
     Tracker,
     body_part,
     centroid_error,
+    final_pose_error,
     make_scene,
     pose_errors,
     run_level,
+    run_point_tracks,
     segmentation_scores,
 )
 
@@ -60,6 +62,82 @@ def test_bodies_are_born_segmented_and_tracked_in_static_scenes(name):
         assert np.mean(r["rot"]) < 1.2
     precision, recall = segmentation_scores(scene, out[-1])
     assert precision.min() > 0.95 and recall.min() > 0.85
+
+
+def _movable_frame(joint) -> int:
+    """First frame at which a part has moved enough to be born (6 degrees or 3 cm)."""
+    c = RigidBodiesConfig()
+    need = np.radians(c.birth_min_rotation_deg) if joint.type == "revolute" else (
+        c.birth_min_translation_m
+    )
+    return int(np.argmax(np.abs(joint.values) >= need))
+
+
+@pytest.mark.parametrize("name", ["door", "lid", "cabinet", "chain"])
+def test_bodies_on_point_tracks_hold_the_whole_motion_of_their_parts(name):
+    """On a scene's ideal point tracks (120 frames, 2 mm noise, 1 % of the features lost a frame)
+    every moving part becomes one body, born soon after it has moved enough, never split or born
+    again, whose pose at the end is the part's true motion since the first frame: the motion made
+    before its birth included (and, for the lid on the box of ``chain``, the box's motion it rode
+    on)."""
+    truth, bodies = run_point_tracks(_level(), name)
+    moving = [j.child for j in truth.joints]
+    by_part = {}
+    for tb in bodies.values():
+        by_part.setdefault(tb.part, []).append(tb)
+    assert sorted(by_part) == moving, "one body per moving part, none on the static scene"
+    for joint in truth.joints:
+        (tb,) = by_part[joint.child]
+        assert tb.frames == list(range(tb.frames[0], truth.n_frames)), "never lost or re-born"
+        # the part moves enough within a few frames; segmentation runs every 5 frames
+        latency = tb.frames[0] - _movable_frame(joint)
+        assert latency <= 2 * RigidBodiesConfig().segment_every, f"born {latency} frames late"
+        assert tb.last.first_frame <= joint.onset, "the trajectory starts while the part rests"
+        centre_mm, rot_deg = final_pose_error(truth, tb)
+        assert centre_mm < 8.0 and rot_deg < 1.5, (centre_mm, rot_deg)
+
+
+def test_a_part_lost_from_view_comes_back_as_the_same_body_with_its_motion():
+    """The door opens 21.6 degrees and stops; its features are then out of view for 18 frames
+    (the body is retired), come back as new features while it rests, and it opens again: the
+    body found again is the same one, and its pose holds the first opening too."""
+    stop, hidden, resume, frames = 26, (28, 46), 50, 80
+    hinge = np.array([0.05, 0.0, 1.45])
+    twist = np.array([0.0, 1.0, 0.0, *(-np.cross([0.0, 1.0, 0.0], hinge))])
+
+    def angle(k: int) -> float:
+        opened = 1.2 * (min(k, stop) - ONSET) if k > ONSET else 0.0
+        return opened + (1.2 * (k - resume) if k > resume else 0.0)
+
+    scene = make_scene("door", frames=frames)
+    door = dataclasses.replace(
+        scene.parts[1], motion=lambda k: se3.exp(twist * np.radians(angle(k)))
+    )
+    scene = dataclasses.replace(scene, parts=[scene.parts[0], door])
+    level = _level()
+    tracker = Tracker(scene)
+    pred, door_ids = None, []
+    for k in range(frames):
+        if k == hidden[1]:
+            scene.replace(np.flatnonzero(scene.labels == 1))
+        fs = tracker.frame(k, pred)
+        if hidden[0] <= k < hidden[1]:
+            keep = np.array([scene.label_of[i] == 0 for i in fs.ids.tolist()])
+            fs = dataclasses.replace(
+                fs, ids=fs.ids[keep], pixels=fs.pixels[keep], points=fs.points[keep],
+                covariances=fs.covariances[keep], ages=fs.ages[keep],
+                off_prediction=fs.off_prediction[keep],
+                new_ids=fs.new_ids[np.isin(fs.new_ids, fs.ids[keep])],
+            )
+        bs = level.correct(fs, None)
+        pred = level.predict((k + 1) / FPS)
+        door_ids.append({b.id for b in bs.bodies[1:] if body_part(scene, b) == 1})
+    assert door_ids[hidden[0] - 1] == {1} and door_ids[-1] == {1}, "found again as body 1"
+    assert set().union(*door_ids) == {1}, "never a second body on the door"
+    body = bs.body(1)
+    _, rot = pose_errors(scene, body, frames - 1)
+    assert body.first_frame <= ONSET and rot < 1.5, (body.first_frame, rot)
+    assert centroid_error(scene, body, frames - 1) < 10.0
 
 
 def test_moving_camera_known_pose_is_as_accurate_as_a_static_camera():
