@@ -124,9 +124,8 @@ def _births_in_segment(
             break
         inl = idx[fit.inliers]
         remaining[inl] = False
-        if not _moved(fit.T, pts[w0, inl], config) and not (
-            known is not None and known(pts[w0, inl], frames[w0])
-        ):
+        moved = _moved(fit.T, pts[w0, inl], config)
+        if not moved and not (known is not None and known(pts[w0, inl], frames[w0])):
             continue
         # The consensus of a moving part can take in still points that its motion happens to
         # pass near (a screw about an axis through them). Measured on the bundled sample
@@ -135,23 +134,11 @@ def _births_in_segment(
         # measurement noise, or that staying put explains better than the fitted motion, does
         # not found a moving body (it may join it later, when its own track shows the motion);
         # the motion is refitted without such points until none is left.
-        q0, q1, T = p0[fit.inliers], p1[fit.inliers], fit.T
-        shift = np.linalg.norm(q1 - q0, axis=1)
-        j = idx[fit.inliers]
-        noise = np.sqrt(np.trace(covs[w0, j], axis1=1, axis2=2)
-                        + np.trace(covs[-1, j], axis1=1, axis2=2))
-        moving = shift >= np.maximum(config.ransac_threshold_m, 2.0 * noise)
-        for _ in range(3):
-            if moving.sum() < 3:
-                break
-            T = kabsch(q0[moving], q1[moving])
-            still = shift < np.linalg.norm(q1 - se3.transform_points(T, q0), axis=1)
-            if not (moving & still).any():
-                break
-            moving &= ~still
-        inl = inl[moving]
-        if len(inl) < config.min_features:
-            continue
+        # (A body coming back where it was lost need not have moved that far: not applied.)
+        if moved:
+            inl = _without_still_points(fit, idx, p0, p1, covs, w0, config)
+            if len(inl) < config.min_features:
+                continue
         # A neighbouring part may move alike for a few frames: the connected group founds the
         # body when it is big enough to be one, the rest stays in play. (Sparse features on a
         # large part need not be connected at the link scale; they are not split.)
@@ -186,6 +173,27 @@ def largest_group(points: np.ndarray, link: float) -> np.ndarray:
     )
     _, labels = connected_components(graph, directed=False)
     return labels == np.bincount(labels).argmax()
+
+
+def _without_still_points(fit, idx: np.ndarray, p0: np.ndarray, p1: np.ndarray, covs: np.ndarray,
+                          w0: int, config: RigidBodiesConfig) -> np.ndarray:
+    """The moving inliers (indices into the segment) of a moving consensus (see the caller)."""
+    q0, q1, T = p0[fit.inliers], p1[fit.inliers], fit.T
+    shift = np.linalg.norm(q1 - q0, axis=1)
+    j = idx[fit.inliers]
+    noise = np.sqrt(
+        np.trace(covs[w0, j], axis1=1, axis2=2) + np.trace(covs[-1, j], axis1=1, axis2=2)
+    )
+    moving = shift >= np.maximum(config.ransac_threshold_m, 2.0 * noise)
+    for _ in range(3):
+        if moving.sum() < 3:
+            break
+        T = kabsch(q0[moving], q1[moving])
+        still = shift < np.linalg.norm(q1 - se3.transform_points(T, q0), axis=1)
+        if not (moving & still).any():
+            break
+        moving &= ~still
+    return j[moving]
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:

@@ -324,8 +324,10 @@ def _scene_cabinet() -> SceneSpec:
     carcass, drawer, dhandle, panel, handle, point, axis, grip, zc = _cabinet_parts()
     drawer_profile = Profile(((0.0, 0.0), (0.08, 0.0), (0.26, 0.25), (0.32, 0.25),
                               (0.44, 0.08), (1.0, 0.08)))
-    door_profile = Profile(((0.0, 0.0), (0.52, 0.0), (0.72, 75 * _DEG), (0.8, 75 * _DEG),
-                            (0.92, 40 * _DEG), (1.0, 40 * _DEG)))
+    # The door opens to 60 degrees: further, seen from the camera's side at 320x240 (the bundled
+    # sample), its face turns so oblique that level 1 keeps too few features on it.
+    door_profile = Profile(((0.0, 0.0), (0.52, 0.0), (0.72, 60 * _DEG), (0.8, 60 * _DEG),
+                            (0.92, 35 * _DEG), (1.0, 35 * _DEG)))
     return SceneSpec(
         "cabinet",
         "a cabinet whose top drawer is pulled and pushed back, then whose door is opened",
