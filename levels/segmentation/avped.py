@@ -18,8 +18,8 @@ The method of "Online unsupervised learning of the 3D kinematic structure of arb
   biharmonic_gh (eq. 11); see ``_biharmonic_embedding`` for how the biharmonic distance is computed.
 
 Departures from the paper, each fixing a trap measured on ``articulated_chain`` tracks (static base
-with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; numbers from
-``bench/avped.py`` and the tests' scenes):
+with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; numbers from the
+tests' scenes; ``bench/segmentation.py`` measures the result against the Delaunay baseline):
 
 - Noise accumulating without bound. With raw eq. 2 the AVPED of a static scene grows linearly: over
   300 frames its mean reached 0.96 m on the static 300-point scene, against 0.18 m of real
@@ -29,7 +29,9 @@ with a back wall and a floor spanning 1-3 m of depth, depth noise 1.5e-3 z^2 m; 
   follows the averaged one only when it leaves the band, and only that excess accumulates. The same
   static scene then accumulates a mean of 0.4 mm over 300 frames, while a link moving 1 mm a frame
   (a fifth of the per-frame noise at 1.5 m) still accumulates its motion less one band width.
-- Noise growing with depth. PLACEHOLDER.
+- Noise growing with depth. The band of each pair is modelled from both points' noise projected
+  on the pair's direction (lateral noise in x, y, depth noise 1.5e-3 z^2 along the ray), and
+  widened online when the measured distance noise exceeds the model (``adapt_noise``).
   With a uniform band set for the near table, the wall at 2.6 m split off the static base; with
   the per-pair band the static scene stays one segment (test_static_scene_is_one_segment).
 - A new pair's first averaged distance carries the full single-frame noise; its pairs only start to
