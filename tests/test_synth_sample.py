@@ -35,7 +35,7 @@ def test_sample_is_small_and_holds_both_cabinet_motions():
     truth = load_truth(BAG)
     assert truth.scene == "cabinet" and truth.options.noise == "kinect"
     drawer, door = truth.joint_of("drawer"), truth.joint_of("door")
-    assert drawer.values.max() > 0.2 and np.degrees(door.values.max()) > 60
+    assert drawer.values.max() > 0.2 and np.degrees(door.values.max()) > 55  # opens 60 degrees
     assert door.onset > np.nonzero(np.diff(drawer.values))[0].max()  # one after the other
     assert door.onset < truth.n_frames - 40
     assert truth.label_frames[-1] == truth.n_frames - 1
