@@ -26,7 +26,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.omip-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
-    echo "omip-py setup: installing omip-py and its dependencies into .venv (about a minute)" >&2
+    echo "omip-py setup: installing omip-py and its dependencies into .venv (a few minutes)" >&2
     .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test]"
     touch "$stamp"
 fi
