@@ -351,6 +351,25 @@ def timing_table(bench: Bench) -> None:
               f"({np.mean(s):6.2f}) {len(s):7d}")
 
 
+def scaling_table(sizes: Sequence[int], frames: int) -> None:
+    """How the AVPED update and clustering grow with the number of points (drawer tracks)."""
+    print("\nTable 5. AVPED cost against the number of points (drawer, noisy, 1 % lost a frame; "
+          f"{frames} frames, one segment() call at the end)")
+    print(f"{'N':>6s} {'ms/update':>10s} {'ms/segment':>11s} {'segments':>9s}")
+    for n in sizes:
+        tracks = scene_tracks("drawer", frames, n, noise=True, lost=0.01)
+        seg = AvpedSegmenter()
+        times = []
+        for f in range(tracks.n_frames):
+            t = time.perf_counter()
+            seg.update(tracks.ids[f], tracks.points[f])
+            times.append(1e3 * (time.perf_counter() - t))
+        t = time.perf_counter()
+        out = seg.segment()
+        ms = 1e3 * (time.perf_counter() - t)
+        print(f"{n:6d} {np.median(times[1:]):10.1f} {ms:11.1f} {out.n_segments:9d}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scene-frames", type=int, default=150,
@@ -367,6 +386,8 @@ def main() -> None:
     parser.add_argument("--skip-scenes", action="store_true", help="skip table 1")
     parser.add_argument("--skip-chains", action="store_true", help="skip table 2")
     parser.add_argument("--skip-camera", action="store_true", help="skip table 3")
+    parser.add_argument("--sizes", type=int, nargs="*", default=[300, 1000, 2000],
+                        help="point counts of table 5 (none: skip it)")
     args = parser.parse_args()
     t0 = time.perf_counter()
     print(f"load average before: {os.getloadavg()[0]:.2f}")
@@ -378,6 +399,8 @@ def main() -> None:
     if not args.skip_camera:
         camera_table(bench, args.camera_scenes, args.scene_frames, args.points)
     timing_table(bench)
+    if args.sizes:
+        scaling_table(args.sizes, 60)
     print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average after: "
           f"{os.getloadavg()[0]:.2f}")
 
