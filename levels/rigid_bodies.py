@@ -509,7 +509,12 @@ class RigidBodyLevel:
         run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(ids)), bool)]), axis=0)
         ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
         own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
-        other = np.where(ids_of[:, None] == owner[None], np.inf, ratio).min(axis=0)
+        # Only another moving body can claim a member: a part that has stopped is explained by
+        # the static body as well as by its own, and handing its features to the static body
+        # left the chain's box body with the lid's features alone once the lid began to turn
+        # (the box then joined the environment and the lid was called disconnected).
+        claim = (ids_of[:, None] != owner[None]) & (ids_of[:, None] != STATIC_BODY)
+        other = np.where(claim, ratio, np.inf).min(axis=0)
         margin = self.config.assign_margin
         bad = np.isfinite(own) & ((own > 1.0) | ((other < 1.0) & (own > margin * other)))
         if not bad.any():
