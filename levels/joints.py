@@ -253,7 +253,12 @@ class JointLevel:
             # could describe it carry the evidence. A new joint starts level with the best of
             # them and must then win by predicting better. A restarted joint (it had lost track)
             # starts below the free motion, so that a free motion does not flicker through joints.
+            # The whole-history score does not forgive a restart: a joint that lost track of a
+            # free motion and restarted on its last still frames would otherwise enter the tree
+            # (the free box at rest after 300 frames was called revolute).
             for scores in (pair.scores, pair.history_scores):
+                if restarted and scores is pair.history_scores:
+                    continue
                 if restarted:
                     start = scores["disconnected"] - self.config.restart_margin_nats
                 else:
