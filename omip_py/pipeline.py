@@ -1,6 +1,6 @@
 """The per-frame loop that wires the three levels: predictions go down, measurements go up.
 
-One frame, in order (DESIGN.md): level 1 tracks features into frame t from the feature predictions
+One frame, in order: level 1 tracks features into frame t from the feature predictions
 made at t-1; level 2 corrects every body with them, the kinematic prediction of level 3 made at t-1
 being one of its motion hypotheses; level 3 corrects every joint filter with the new body poses and
 predicts the body poses of t+1; level 2 predicts the features of t+1. The loop is synchronous and

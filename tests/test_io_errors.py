@@ -1,5 +1,5 @@
 """Bad and awkward input: each exits 2 with a message naming what is wrong, or is read with a
-warning where CONTRACT.md says the readable part is used."""
+warning where docs/contract.md says the readable part is used."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Reading pose-track text files: one pose (or position) of a part per line.
 
-Format (CONTRACT.md "Pose tracks"): whitespace- or comma-separated numbers, ``#`` starts a
+Format (docs/contract.md, "Pose tracks"): whitespace- or comma-separated numbers, ``#`` starts a
 comment, blank lines are skipped. A line is ``x y z`` (positions only) or ``x y z qx qy qz qw``,
 optionally after a leading timestamp column; extra trailing columns are ignored. The first data
 line decides: 7 or more pose columns make a 6-DoF track, 3 to 6 a positions-only track.

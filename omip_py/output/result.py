@@ -136,7 +136,8 @@ def result_document(
     timing: Mapping[str, Any],
     **extra: Any,
 ) -> dict[str, Any]:
-    """The whole result.json document, fields in the order of CONTRACT.md; ``extra`` is appended."""
+    """The whole result.json document, fields in the order of docs/contract.md; ``extra`` is
+    appended."""
     doc = {
         "schema": SCHEMA,
         "input": input_path,

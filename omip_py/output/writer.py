@@ -1,4 +1,4 @@
-"""The output folder of a run: every file of CONTRACT.md, each written atomically."""
+"""The output folder of a run: every file of docs/contract.md, each written atomically."""
 
 from __future__ import annotations
 
