@@ -55,7 +55,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 
 from omip_py.config import AvpedConfig
-from omip_py.levels.segmentation.base import Segmentation
+from omip_py.levels.segmentation.base import Segmentation, checked_points
 
 __all__ = ["AvpedSegmenter", "pairwise_distances"]
 
@@ -325,14 +325,7 @@ class AvpedSegmenter:
         Raises:
             ValueError: shapes do not match, ids repeat, or positions are not finite.
         """
-        ids = np.asarray(ids, dtype=np.int64).ravel()
-        X = np.asarray(points, dtype=np.float64)
-        if X.shape != (ids.size, 3):
-            raise ValueError(f"points must have shape ({ids.size}, 3), got {X.shape}")
-        if np.unique(ids).size != ids.size:
-            raise ValueError("ids must be unique within a frame")
-        if not np.all(np.isfinite(X)):
-            raise ValueError("points must be finite (drop invalid depths before update)")
+        ids, X = checked_points(ids, points)
         sxy, sz = self._point_sigma(X, noise_std)
         self._reindex(ids, X)
         self._version += 1

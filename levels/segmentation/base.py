@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Segmentation", "Segmenter"]
+__all__ = ["Segmentation", "Segmenter", "checked_points"]
 
 
 @dataclass(frozen=True)
@@ -48,3 +48,20 @@ class Segmenter(Protocol):
     def structure(self) -> list[tuple[int, int]]:
         """Kinematic structure: edges (label_a, label_b) of the spanning tree over segments."""
         ...
+
+
+def checked_points(ids: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ids (N,) int64 and positions (N, 3) float64 of one ``update``, validated.
+
+    Raises:
+        ValueError: shapes do not match, ids repeat, or positions are not finite.
+    """
+    ids = np.asarray(ids, dtype=np.int64).ravel()
+    X = np.asarray(points, dtype=np.float64)
+    if X.shape != (ids.size, 3):
+        raise ValueError(f"points must have shape ({ids.size}, 3), got {X.shape}")
+    if np.unique(ids).size != ids.size:
+        raise ValueError("ids must be unique within a frame")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("points must be finite (drop invalid depths before update)")
+    return ids, X

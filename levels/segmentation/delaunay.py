@@ -25,7 +25,7 @@ from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 from scipy.spatial import Delaunay, QhullError
 
 from omip_py.levels.segmentation.avped import pairwise_distances
-from omip_py.levels.segmentation.base import Segmentation
+from omip_py.levels.segmentation.base import Segmentation, checked_points
 
 __all__ = ["DelaunaySegmenter"]
 
@@ -69,14 +69,7 @@ class DelaunaySegmenter:
         Raises:
             ValueError: shapes do not match, ids repeat, or positions are not finite.
         """
-        ids = np.asarray(ids, dtype=np.int64).ravel()
-        X = np.asarray(points, dtype=np.float64)
-        if X.shape != (ids.size, 3):
-            raise ValueError(f"points must have shape ({ids.size}, 3), got {X.shape}")
-        if np.unique(ids).size != ids.size:
-            raise ValueError("ids must be unique within a frame")
-        if not np.all(np.isfinite(X)):
-            raise ValueError("points must be finite (drop invalid depths before update)")
+        ids, X = checked_points(ids, points)
         if pixels is not None:
             pixels = np.asarray(pixels, dtype=np.float64)
             if pixels.shape != (ids.size, 2):
