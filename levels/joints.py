@@ -277,7 +277,7 @@ class JointLevel:
     def _eligible(self, pair: _Pair, name: str, m: Measurement) -> bool:
         """Whether a joint's observed range is clearly above the noise (see module docstring)."""
         cfg = self.config
-        lo, hi = pair.filters[name].value_range
+        lo, hi = pair.filters[name].evidence_range
         span = hi - lo
         if name == "prismatic":
             sp = float(np.sqrt(np.trace(m.R[-3:, -3:]) / 3.0))

@@ -212,7 +212,9 @@ class JointFilter:
         n_rejected: consecutive measurements rejected as outliers.
         n_restarts: restarts after runs of rejected measurements.
         value_range: [min, max] of the joint value since the filter's geometry was last fitted
-            (the swept angle or travel that model selection weighs).
+            (model selection weighs ``evidence_range``, the same until a restart).
+        tracked_range: [min, max] of the joint value followed since a restart from a window of
+            recent measurements (None before one).
         T_ref: the filter's estimate of the reference relative pose (4, 4).
         ekf: the filterpy ExtendedKalmanFilter (None before initialisation).
     """
@@ -235,6 +237,9 @@ class JointFilter:
         self.initialized = False
         self.n_rejected = 0
         self.n_restarts = 0
+        self._restarted = False
+        self._window_values: np.ndarray | None = None  # values of a windowed initialisation
+        self.tracked_range: list[float] | None = None
         self.ekf: ExtendedKalmanFilter | None = None
         self.value_range = [0.0, 0.0]
 
@@ -290,6 +295,7 @@ class JointFilter:
         """
         if not self.initialized:
             self._try_initialize(m, history)
+            self._after_start()
             return None
         assert self.ekf is not None
         y, H = self._residual(m)
@@ -317,9 +323,13 @@ class JointFilter:
             if self.n_rejected >= self.settings.reinit_rejections:
                 self.n_rejected = 0
                 self._restart(m, history)
+                self._after_start()
         self._after_correct(m, history)
         if self.initialized:
             self._extend_range(self.value)
+            if self.tracked_range is not None:
+                v = self.value
+                self.tracked_range = [min(self.tracked_range[0], v), max(self.tracked_range[1], v)]
         return ll
 
     # -- hooks -----------------------------------------------------------------------------
@@ -346,7 +356,29 @@ class JointFilter:
     def _restart(self, m: Measurement, history: list[Measurement]) -> None:
         self.initialized = False
         self.n_restarts += 1
+        self._restarted = True
         self._try_initialize(m, history)
+
+    def _after_start(self) -> None:
+        if self.initialized and self._restarted:
+            self._restarted = False
+            fit = self._window_values
+            self.tracked_range = None if fit is None else [
+                min(float(np.min(fit)), self.value), max(float(np.max(fit)), self.value)]
+
+    @property
+    def evidence_range(self) -> list[float]:
+        """[min, max] of the joint value the filter has followed: ``value_range``, or after a
+        restart from a window of recent measurements, the values of that window and since.
+
+        A filter restarted from recent measurements only puts the way from the reference into
+        ``value_range`` without having followed it. Model selection weighs this range instead:
+        a box carried freely and put down was otherwise, after a few frames at rest, a revolute
+        joint with the angle of its whole path as its range (any one displacement is a screw).
+        A restart that fits the whole history (the line of a slide, the circle of a path of
+        positions) has followed all of it.
+        """
+        return self.value_range if self.tracked_range is None else self.tracked_range
 
     def _model_twist(self) -> tuple[np.ndarray, np.ndarray]:
         """The model's twist (6,) and its Jacobian (6, n_model)."""
@@ -561,6 +593,7 @@ class RevoluteFilter(JointFilter):
         a = W[:, :3].sum(axis=0)
         a /= np.linalg.norm(a)
         thetas = W[:, :3] @ a
+        self._window_values = thetas
         # v = theta (p x a) = -theta hat(a) p, stacked over the measurements.
         A = np.vstack([-t * se3.hat3(a) for t in thetas])
         p, *_ = np.linalg.lstsq(A, W[:, 3:].reshape(-1), rcond=None)

@@ -209,3 +209,23 @@ def test_prediction_follows_the_joint():
     # is within the noise of the pose it starts from (2 mm per axis).
     assert np.median(err_pred) < 0.4 * np.median(err_still)
     assert np.median(err_pred) < 0.006
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_free_object_put_down_is_never_a_joint(seed):
+    # Carried freely for 100 frames, then 80 frames at rest: a lost joint filter restarted on
+    # the still frames must not explain the pair (any one displacement is a screw motion).
+    g = generate_track("free", 100, seed=seed)
+    true = np.concatenate([g.true_poses, np.repeat(g.true_poses[-1:], 80, axis=0)])
+    rng = np.random.default_rng(seed)
+    sr, sp = np.deg2rad(0.5), 0.002
+    poses = np.array([
+        T @ se3.exp(np.concatenate([rng.normal(0, sr, 3), rng.normal(0, sp, 3)])) for T in true
+    ])
+    stamps = np.arange(len(poses)) / 30.0
+    est = estimate_track(poses_to_track(poses), stamps, refine=False)
+    start = significant_frame(true)
+    types = _types(est)
+    assert start is not None and start < 60
+    wrong = [k for k, t in enumerate(types) if k >= start and t != "disconnected"]
+    assert not wrong, f"wrong type at frames {wrong} (motion significant from {start})"
