@@ -554,7 +554,9 @@ class RigidBodyLevel:
             self._rng,
             known=lambda p, f: self._returning(p, f) is not None,
         )
-        for birth in births:
+        # The longest trajectory first: a segment of the same part that joins it has moved
+        # within its window (the other way round, the motion before the later start is lost).
+        for birth in sorted(births, key=lambda b: (b.first_frame, -len(b.ids))):
             self._birth(birth, k)
 
     def _birth(self, birth: Birth, k: int) -> None:
@@ -568,7 +570,12 @@ class RigidBodyLevel:
         self._static.keep(~np.isin(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
-                T_b_birth = se3.inverse(existing.pose_at(birth.first_frame))
+                # Through the latest frame, where both have a pose: the segment's trajectory may
+                # begin before the body's, whose pose there is the rest pose (the cabinet's
+                # drawer, joined by a segment that began six frames and 1.5 cm earlier, took the
+                # points 1.5 cm off and tilted by 3 degrees to fit them).
+                last = birth.frames[-1]
+                T_b_birth = se3.inverse(existing.pose_at(last)) @ birth.poses[-1]
                 existing.add_members(ids, se3.transform_points(T_b_birth, points_b))
                 return
         first, poses = birth.first_frame, dict(zip(birth.frames, birth.poses, strict=True))
