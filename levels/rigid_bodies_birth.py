@@ -146,6 +146,8 @@ def _births_in_segment(
         if group.sum() >= config.min_features:
             remaining[inl[~group]] = True
             inl = inl[group]
+        if _rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
+            continue
         birth = _trajectory(
             ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config
         )
@@ -194,6 +196,14 @@ def _without_still_points(fit, idx: np.ndarray, p0: np.ndarray, p1: np.ndarray, 
             break
         moving &= ~still
     return j[moving]
+
+
+def _rotation_std_deg(points: np.ndarray, covs: np.ndarray) -> float:
+    """The 1-sigma error (deg) of a rotation fitted to points (K, 3) with covariances (K, 3, 3),
+    about their principal axis (the worst determined): noise over spread across that axis."""
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    noise = float(np.sqrt(np.mean(np.trace(covs, axis1=1, axis2=2)) / 3.0))
+    return float(np.degrees(noise / max(sv[1], 1e-9)))
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:

@@ -228,6 +228,11 @@ class RigidBodiesConfig:
     over the window to become a body."""
     birth_min_rotation_deg: float = 6.0
     """See ``birth_min_translation_m``."""
+    birth_max_rotation_std_deg: float = 1.0
+    """A segment founds a body only when its features determine its rotation to this (deg, 1
+    sigma, from their noise and their spread about their principal axis): features along a line
+    (a door's edge) leave the rotation about it free, and the errors a newborn starts with stay
+    in its members' coordinates. Such a segment waits for more features."""
     link_m: float = 0.08
     """Features of one body are connected at this spacing (m), or at ``link_spacing`` times their
     median nearest-neighbour distance if larger: a newborn body keeps the largest group of its

@@ -1,0 +1,100 @@
+"""Level 2's births: which segments found a body, and how segments of one part join it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omip_py.config import RigidBodiesConfig
+from omip_py.levels import rigid_bodies as rigid_bodies_module
+from omip_py.levels.rigid_bodies import RigidBodyLevel
+from omip_py.levels.rigid_bodies_birth import Birth, _births_in_segment
+from omip_py.models import se3
+
+END = 60  # the frame of the births
+
+
+def _travel(f: int) -> np.ndarray:
+    """A drawer pulled along x from frame 30: slowly for six frames, then 1 cm a frame."""
+    d = 0.0025 * np.clip(f - 30, 0, 6) + 0.01 * max(f - 36, 0)
+    return np.array([d, 0.0, 0.0])
+
+
+def _front(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
+                            np.full(n, 1.2)])
+
+
+def _segment_birth(ids: np.ndarray, rest: np.ndarray, first: int) -> Birth:
+    """The exact Birth of a segment of the drawer whose trajectory starts at ``first``."""
+    frames = list(range(first, END + 1))
+    poses = np.array([se3.make_pose(t=_travel(f) - _travel(first)) for f in frames])
+    return Birth(ids, rest + _travel(first), frames, poses, np.zeros(6))
+
+
+def _two_segments():
+    early = _segment_birth(np.arange(100, 122), _front(22, 0), first=31)
+    late = _segment_birth(np.arange(200, 218), _front(18, 1), first=37)
+    return early, late
+
+
+def test_a_segment_joining_a_body_keeps_its_points_where_they_are():
+    early, late = _two_segments()
+    level = RigidBodyLevel(static_camera=True)
+    level._birth(late, END)
+    level._birth(early, END)
+    assert len(level._bodies) == 1, "the early segment moved like the body: it joins it"
+    body = level._bodies[0]
+    now = se3.transform_points(body.pose_at(END), body.members.points_b)
+    truth = {int(i): p + _travel(END) for i, p in zip(early.ids, _front(22, 0), strict=True)}
+    truth |= {int(i): p + _travel(END) for i, p in zip(late.ids, _front(18, 1), strict=True)}
+    err = [np.linalg.norm(p - truth[int(i)]) for i, p in zip(body.members.ids, now, strict=True)]
+    assert max(err) < 1e-6, f"joined points off by {1e3 * max(err):.1f} mm"
+
+
+@pytest.mark.parametrize("order", ["early first", "late first"])
+def test_births_of_one_part_in_one_frame_keep_the_longest_trajectory(order, monkeypatch):
+    early, late = _two_segments()
+    births = [early, late] if order == "early first" else [late, early]
+    monkeypatch.setattr(rigid_bodies_module, "find_births", lambda *a, **k: births)
+    level = RigidBodyLevel(static_camera=True)
+    ids = np.arange(300, 310)
+    level._segment_and_birth(END, ids, _front(10, 2), np.tile(np.eye(3) * 1e-6, (10, 1, 1)))
+    assert len(level._bodies) == 1
+    body = level._bodies[0]
+    assert body.first_frame == 31
+    shift = body.pose_at(END)[:3, 3]
+    kept = np.linalg.norm(shift - (_travel(END) - _travel(31)))
+    assert kept < 1e-9, "the motion since frame 31 is kept"
+
+
+def _segment_tracks(points: np.ndarray, seed: int, frames: int = 30, noise: float = 0.002):
+    """Noisy tracks (W, K, 3) of points translated 1 cm and turned 0.4 degrees a frame."""
+    rng = np.random.default_rng(seed)
+    twist = np.concatenate([np.radians([0.0, 0.4, 0.0]), [0.01, 0.0, 0.0]])
+    centre = points.mean(axis=0)
+    T = [se3.make_pose(t=centre) @ se3.exp(twist * w) @ se3.make_pose(t=-centre)
+         for w in range(frames)]
+    pts = np.array([se3.transform_points(Tw, points) for Tw in T])
+    pts += rng.normal(0.0, noise, pts.shape)
+    covs = np.tile(np.eye(3) * noise**2, (frames, len(points), 1, 1))
+    return list(range(frames)), pts, covs
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_features_along_a_line_wait_for_more_before_founding_a_body(seed):
+    config = RigidBodiesConfig()
+    rng = np.random.default_rng(seed)
+    n = 18
+    line = np.column_stack([rng.uniform(-0.08, 0.08, n), rng.uniform(-0.01, 0.01, n),
+                            np.full(n, 1.4)])
+    plane = np.column_stack([rng.uniform(-0.08, 0.08, n), rng.uniform(-0.06, 0.06, n),
+                             np.full(n, 1.4)])
+    ids = np.arange(n)
+    for points, expected in ((line, 0), (plane, 1)):
+        frames, pts, covs = _segment_tracks(points, seed)
+        stamps = {f: f / 30.0 for f in frames}
+        births = _births_in_segment(ids, frames, pts, covs, stamps, config,
+                                    np.random.default_rng(0))
+        assert len(births) == expected
