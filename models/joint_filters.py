@@ -213,8 +213,8 @@ class JointFilter:
         n_restarts: restarts after runs of rejected measurements.
         value_range: [min, max] of the joint value since the filter's geometry was last fitted
             (model selection weighs ``evidence_range``, the same until a restart).
-        tracked_range: [min, max] of the joint value followed since a restart from a window of
-            recent measurements (None before one).
+        tracked_range: [min, max] of the joint value followed since a restart from recent
+            measurements only (None before one).
         T_ref: the filter's estimate of the reference relative pose (4, 4).
         ekf: the filterpy ExtendedKalmanFilter (None before initialisation).
     """
@@ -238,7 +238,6 @@ class JointFilter:
         self.n_rejected = 0
         self.n_restarts = 0
         self._restarted = False
-        self._window_values: np.ndarray | None = None  # values of a windowed initialisation
         self.tracked_range: list[float] | None = None
         self.ekf: ExtendedKalmanFilter | None = None
         self.value_range = [0.0, 0.0]
@@ -362,21 +361,24 @@ class JointFilter:
     def _after_start(self) -> None:
         if self.initialized and self._restarted:
             self._restarted = False
-            fit = self._window_values
-            self.tracked_range = None if fit is None else [
-                min(float(np.min(fit)), self.value), max(float(np.max(fit)), self.value)]
+            if not self._fits_whole_history():
+                self.tracked_range = [self.value, self.value]
+
+    def _fits_whole_history(self) -> bool:
+        """Whether (re)initialisation fits the pair's whole history (else recent measurements)."""
+        return True
 
     @property
     def evidence_range(self) -> list[float]:
         """[min, max] of the joint value the filter has followed: ``value_range``, or after a
-        restart from a window of recent measurements, the values of that window and since.
+        restart from recent measurements only, the values since the restart.
 
-        A filter restarted from recent measurements only puts the way from the reference into
-        ``value_range`` without having followed it. Model selection weighs this range instead:
-        a box carried freely and put down was otherwise, after a few frames at rest, a revolute
-        joint with the angle of its whole path as its range (any one displacement is a screw).
-        A restart that fits the whole history (the line of a slide, the circle of a path of
-        positions) has followed all of it.
+        Such a restart puts the way from the reference into ``value_range`` without having
+        followed it. Model selection weighs this range instead: a box carried freely and put
+        down was otherwise, after a few frames at rest, a revolute joint with the angle of its
+        whole path as its range (any one displacement is a screw, and at rest a joint predicts
+        better than a free motion). A restart that fits the whole history (the line of a slide,
+        the circle of a path of positions) explains all of it.
         """
         return self.value_range if self.tracked_range is None else self.tracked_range
 
@@ -573,6 +575,9 @@ class RevoluteFilter(JointFilter):
         else:
             self._initialize_from_positions(m, history)
 
+    def _fits_whole_history(self) -> bool:
+        return not self.pose  # from poses: the last 30 rotated measurements
+
     def _initialize_from_pose(self, m: Measurement, history: list[Measurement]) -> None:
         sr, sp = self._d_rot_noise(m), self._d_pos_noise(m)
         threshold = max(self.settings.min_init_angle, self.settings.init_sigmas * sr)
@@ -593,7 +598,6 @@ class RevoluteFilter(JointFilter):
         a = W[:, :3].sum(axis=0)
         a /= np.linalg.norm(a)
         thetas = W[:, :3] @ a
-        self._window_values = thetas
         # v = theta (p x a) = -theta hat(a) p, stacked over the measurements.
         A = np.vstack([-t * se3.hat3(a) for t in thetas])
         p, *_ = np.linalg.lstsq(A, W[:, 3:].reshape(-1), rcond=None)
