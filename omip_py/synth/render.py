@@ -100,6 +100,22 @@ class FrameTruth:
     depth: np.ndarray
 
 
+@dataclass(frozen=True)
+class _Hits:
+    """First hits of a grid of rays.
+
+    Attributes:
+        z: (H, W) float32 hit distance (the depth), inf where nothing was hit.
+        tri: (H, W) index of the triangle hit, T (the number of triangles) where none; uint8
+            (intp with more than 255 triangles).
+        bary: (H, W, 2) float32 barycentric coordinates of the hit on its triangle.
+    """
+
+    z: np.ndarray
+    tri: np.ndarray
+    bary: np.ndarray
+
+
 @lru_cache(maxsize=4)
 def _texture(seed: int, min_wavelength_m: float) -> np.ndarray:
     """A tileable texture (TILE, TILE) float32 in [0, 1]: sharp-edged blobs 1-6 cm across.
@@ -198,19 +214,25 @@ class Renderer:
         tri_contrast = np.concatenate(contrast).astype(np.float32)  # (T, 2) darkest, brightest
         self.vertex_owner = np.zeros(len(self.vertices), dtype=np.int64)
         self.vertex_owner[self.triangles.reshape(-1)] = np.repeat(self.tri_owner, 3)
-        # Texel coordinates of each triangle's corners, for interpolation at the hits.
-        # Per-triangle table (T + 1, 13), the last row for "no hit": texel coordinates of corner 0
-        # and the edges to corners 1 and 2, colour at texture 0 and its gain to texture 1 (levels
-        # of 255), plane offset.
+        # Per-triangle tables, each with one extra entry at the end for "no hit": texel
+        # coordinates of corner 0 and the edges to corners 1 and 2 (6, T + 1), one row per
+        # coordinate so that a pixel's texel coordinate is built from contiguous gathers; colour
+        # at texture 0 and its gain to texture 1 (T + 1, 6), levels of 255.
         t_tex = self.tex[self.triangles]
-        table = np.zeros((len(self.triangles) + 1, 13), np.float32)
-        table[:-1, 0:2] = t_tex[:, 0]
-        table[:-1, 2:4] = t_tex[:, 1] - t_tex[:, 0]
-        table[:-1, 4:6] = t_tex[:, 2] - t_tex[:, 0]
-        table[:-1, 6:9] = self.tri_tint * tri_contrast[:, :1] * 250.0
-        table[:-1, 9:12] = self.tri_tint * (tri_contrast[:, 1:] - tri_contrast[:, :1]) * 250.0
-        table[-1, 6:9] = 30.0
-        self._table = table
+        T = len(self.triangles)
+        self._tri_tex = np.zeros((6, T + 1), np.float32)
+        self._tri_tex[0:2, :-1] = t_tex[:, 0].T
+        self._tri_tex[2:4, :-1] = (t_tex[:, 1] - t_tex[:, 0]).T
+        self._tri_tex[4:6, :-1] = (t_tex[:, 2] - t_tex[:, 0]).T
+        self._tri_colour = np.zeros((T + 1, 6), np.float32)
+        self._tri_colour[:-1, 0:3] = self.tri_tint * tri_contrast[:, :1] * 250.0
+        gain = tri_contrast[:, 1:] - tri_contrast[:, :1]
+        self._tri_colour[:-1, 3:6] = self.tri_tint * gain * 250.0
+        self._tri_colour[-1, 0:3] = 30.0
+        self._tri_label = np.append(self.tri_owner, np.int16(NO_LABEL))
+        # Triangle indices of the pixels fit a byte in every scene (at most 21 boxes), where a
+        # gather from a per-triangle table is a cv2.LUT.
+        self._index_dtype = np.uint8 if T + 1 <= 256 else np.intp
         self._noise = _NoisePool(options.height, options.width, options.seed)
         W, H = options.width, options.height
         u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
@@ -244,26 +266,39 @@ class Renderer:
             keep = self.tri_owner != OCCLUDER_LABEL
         return v, np.nonzero(keep)[0]
 
+    def _cast(self, verts: np.ndarray, tris: np.ndarray) -> _Hits:
+        """The first hits of every pixel's ray with triangles ``tris`` (N,).
+
+        ``tris`` index ``self.triangles``; the hits name them by that index (T where nothing
+        was hit).
+        """
+        o3d = self._o3d
+        rc = o3d.t.geometry.RaycastingScene()
+        rc.add_triangles(
+            o3d.core.Tensor(verts.astype(np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(self.triangles[tris])),
+        )
+        hit = rc.cast_rays(self._rays)
+        tri = self._global_index(hit["primitive_ids"].numpy(), tris)
+        return _Hits(hit["t_hit"].numpy(), tri, hit["primitive_uvs"].numpy())
+
+    def _global_index(self, prim: np.ndarray, tris: np.ndarray) -> np.ndarray:
+        """Triangle indices into ``self.triangles`` (T: none) of open3d's primitive ids of a
+        scene made of triangles ``tris`` (its INVALID_ID where nothing was hit)."""
+        local = np.minimum(prim, len(tris)).astype(self._index_dtype)
+        if len(tris) == len(self.triangles) and np.array_equal(tris, np.arange(len(tris))):
+            return local
+        return _gather(np.append(tris, len(self.triangles)).astype(self._index_dtype), local)
+
     def render(self, k: int) -> tuple[Frame, FrameTruth]:
         """Render frame k: the Frame and its FrameTruth."""
         import cv2
 
-        o3d = self._o3d
         opts = self.options
         verts, tri_idx = self._posed_mesh(k)
-        rc = o3d.t.geometry.RaycastingScene()
-        rc.add_triangles(
-            o3d.core.Tensor(verts.astype(np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(self.triangles[tri_idx])),
-        )
-        hit = rc.cast_rays(self._rays)
-        z = hit["t_hit"].numpy()
-        prim = hit["primitive_ids"].numpy()
-        bary = hit["primitive_uvs"].numpy()
+        hits = self._cast(verts, tri_idx)
+        z, tri, bary = hits.z, hits.tri, hits.bary
         valid = np.isfinite(z)
-        # One extra row at the end of every per-triangle table stands for "no hit".
-        tri_idx = np.append(tri_idx, len(self.triangles))
-        tri = tri_idx[np.minimum(prim, len(tri_idx) - 1)]
 
         # Per-triangle normals in camera k give the shading, and the planes' offsets the
         # incidence angle: on a plane n.X = c, a pixel's hit X = z d has cos = |c| / (z |d|).
@@ -272,25 +307,46 @@ class Renderer:
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         light_ck = self._T_ck_w[k][:3, :3] @ _LIGHT_W
         shade = 0.55 + 0.45 * np.clip(n @ light_ck, 0.0, 1.0)
-        table = self._table.copy()
-        table[:-1, 6:12] *= shade[:, None]
-        table[:-1, 12] = np.abs(np.einsum("ti,ti->t", n, tv[:, 0]))
-        # One gather of everything a pixel needs from its triangle.
-        g = np.take(table, tri, axis=0)
-        tx = g[..., 2:4] * bary[..., 0:1]
-        tx += g[..., 0:2]
-        tx += g[..., 4:6] * bary[..., 1:2]
-        grey = cv2.remap(self.texture, tx, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-        rgb = g[..., 9:12] * grey[..., None]
-        rgb += g[..., 6:9]
+        colour = self._tri_colour.copy()
+        colour[:-1] *= shade[:, None]
+        plane = np.zeros(len(colour), np.float32)
+        plane[:-1] = np.abs(np.einsum("ti,ti->t", n, tv[:, 0]))
+
+        # Texel coordinates at the hits, reduced to the tile (exactly: x - TILE * floor(x / TILE)
+        # for x >= 0 only drops whole tiles), so that remap wraps only at the tile's edges: the
+        # same texels and weights, on remap's fast path.
+        shape = z.shape
+        tx = np.empty((2,) + shape, np.float32)
+        tmp = np.empty(shape, np.float32)
+        for c in range(2):
+            t = tx[c]
+            _gather(self._tri_tex[2 + c], tri, out=t)
+            t *= bary[..., 0]
+            t += _gather(self._tri_tex[c], tri, out=tmp)
+            _gather(self._tri_tex[4 + c], tri, out=tmp)
+            tmp *= bary[..., 1]
+            t += tmp
+            np.multiply(t, np.float32(1.0 / TILE), out=tmp)
+            np.floor(tmp, out=tmp)
+            np.maximum(tmp, 0.0, out=tmp)
+            tmp *= np.float32(TILE)
+            t -= tmp
+        grey = cv2.remap(self.texture, tx[0], tx[1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_WRAP)
+        tri3 = cv2.merge([tri] * 3) if tri.dtype == np.uint8 else tri
+        rgb = _gather(colour[:, 3:6], tri3)
+        rgb *= cv2.merge([grey] * 3)
+        rgb += _gather(colour[:, 0:3], tri3)
         rgb = cv2.GaussianBlur(rgb, (0, 0), OPTICS_SIGMA_PX)
-        labels = np.append(self.tri_owner, np.int16(NO_LABEL))[tri]
+        labels = _gather(self._tri_label, tri)
         depth_true = np.where(valid, z, np.float32(np.nan))
 
         if opts.noise == "kinect":
             rng = np.random.default_rng([opts.seed, 5, k])
+            cos_inc = _gather(plane, tri)
+            cos_inc *= self._inv_ray_norm
             with np.errstate(divide="ignore", invalid="ignore"):
-                cos_inc = g[..., 12] * self._inv_ray_norm / z
+                cos_inc /= z
             depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
             rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
             np.maximum(rgb, 0.0, out=rgb)
@@ -350,6 +406,29 @@ class _NoisePool:
         y0 = int(rng.integers(0, self._depth_field.shape[0] - h + 1))
         x0 = int(rng.integers(0, self._depth_field.shape[1] - w + 1))
         return self._depth_field[y0:y0 + h, x0:x0 + w]
+
+
+def _gather(table: np.ndarray, index: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``table[index]``: a per-triangle table (N,) or (N, C) read at an index image.
+
+    Args:
+        table: (N,) or (N, C) values.
+        index: (H, W) indices; uint8 (then N <= 256) or intp. With a (N, C) table a uint8 index
+            has C channels (H, W, C), all equal.
+        out: (H, W) or (H, W, C) array of the table's dtype to write into, or None.
+
+    Returns:
+        (H, W) or (H, W, C) values.
+    """
+    import cv2
+
+    if index.dtype != np.uint8:
+        return np.take(table, index if index.ndim == 2 else index[..., 0], axis=0, out=out)
+    lut = np.zeros((256,) + table.shape[1:], table.dtype)
+    lut[:len(table)] = table
+    if table.ndim == 2:
+        lut = lut.reshape(256, 1, table.shape[1])
+    return cv2.LUT(index, lut, dst=out)
 
 
 def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: _NoisePool,
