@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -219,3 +221,40 @@ def test_level1_finds_features_on_every_moving_part(name):
         assert (ft.labels == i).mean() >= 0.09  # framed so that each part is well in view
         assert np.sum(labels == i) >= 30, (scene.parts[i].name, np.sum(labels == i))
     assert np.sum(labels == 0) >= 100  # and the static part keeps plenty for the camera motion
+
+
+def _full_cast(r: Renderer):
+    """The same renderer casting every triangle at every pixel each frame (no static cache)."""
+    r._hits = lambda verts, tri_idx: r._cast(verts, tri_idx)
+    return r
+
+
+def _flush_drawer_scene():
+    """The drawer scene with the drawer's front flush with the carcass front at rest, so that
+    a static and a moving face are hit at exactly the same depths in the first frames."""
+    scene = get_scene("drawer")
+    drawer, handle = scene.parts[1].boxes
+    flush = dataclasses.replace(drawer, lo=(drawer.lo[0], 0.25, drawer.lo[2]))
+    part = dataclasses.replace(scene.parts[1], boxes=(flush, handle))
+    return dataclasses.replace(scene, parts=(scene.parts[0], part))
+
+
+@pytest.mark.parametrize(("scene", "hand"), [
+    (get_scene("cabinet"), True), (get_scene("chain"), False), (_flush_drawer_scene(), True),
+])
+def test_static_camera_cache_renders_the_frames_of_the_full_cast(scene, hand):
+    opts = SynthOptions(frames=40, width=320, height=240, fx=262.5, fy=262.5, hand=hand)
+    fast, full = Renderer(scene, opts), _full_cast(Renderer(scene, opts))
+    for k in (0, 1, 2, 5, 12, 20, 27, 33, 39):
+        (fa, ta), (fb, tb) = fast.render(k), full.render(k)
+        assert fa.rgb.tobytes() == fb.rgb.tobytes(), k
+        assert fa.depth.tobytes() == fb.depth.tobytes(), k
+        assert ta.labels.tobytes() == tb.labels.tobytes(), k
+        assert ta.depth.tobytes() == tb.depth.tobytes(), k
+    assert fast._static_hits is not None  # the cache was used
+    if scene.parts[1].boxes[0].lo[1] == 0.25:
+        # The flush front is hit at the carcass front's depth: ties the full scene decides.
+        verts, tri_idx = fast._posed_mesh(0)
+        static = fast._cast(verts, fast._static_tris)
+        moving = fast._cast(verts, tri_idx[fast.tri_owner[tri_idx] != 0])
+        assert np.sum((static.z == moving.z) & np.isfinite(static.z)) > 100

@@ -115,6 +115,9 @@ class _Hits:
     tri: np.ndarray
     bary: np.ndarray
 
+    def copy(self) -> _Hits:
+        return _Hits(self.z.copy(), self.tri.copy(), self.bary.copy())
+
 
 @lru_cache(maxsize=4)
 def _texture(seed: int, min_wavelength_m: float) -> np.ndarray:
@@ -240,9 +243,15 @@ class Renderer:
         rays[..., 3] = (u - options.cx) / options.fx
         rays[..., 4] = (v - options.cy) / options.fy
         rays[..., 5] = 1.0
+        self._rays_np = rays
         self._rays = o3d.core.Tensor(rays)
         self._inv_ray_norm = (1.0 / np.linalg.norm(rays[..., 3:], axis=2)).astype(np.float32)
         self._T_ck_w = np.linalg.inv(self.motion.T_w_ck)
+        self._static_tris = np.nonzero(self.tri_owner == 0)[0]
+        self._static_vertices = np.unique(self.triangles[self._static_tris])
+        self._static_hits: _Hits | None = None
+        self._static_key: np.ndarray | None = None
+        self._last_static_vertices: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -266,8 +275,8 @@ class Renderer:
             keep = self.tri_owner != OCCLUDER_LABEL
         return v, np.nonzero(keep)[0]
 
-    def _cast(self, verts: np.ndarray, tris: np.ndarray) -> _Hits:
-        """The first hits of every pixel's ray with triangles ``tris`` (N,).
+    def _cast(self, verts: np.ndarray, tris: np.ndarray, rays: np.ndarray | None = None) -> _Hits:
+        """The first hits of rays (..., 6) (every pixel's if None) with triangles ``tris`` (N,).
 
         ``tris`` index ``self.triangles``; the hits name them by that index (T where nothing
         was hit).
@@ -278,7 +287,8 @@ class Renderer:
             o3d.core.Tensor(verts.astype(np.float32)),
             o3d.core.Tensor(np.ascontiguousarray(self.triangles[tris])),
         )
-        hit = rc.cast_rays(self._rays)
+        rays = self._rays if rays is None else o3d.core.Tensor(np.ascontiguousarray(rays))
+        hit = rc.cast_rays(rays)
         tri = self._global_index(hit["primitive_ids"].numpy(), tris)
         return _Hits(hit["t_hit"].numpy(), tri, hit["primitive_uvs"].numpy())
 
@@ -290,13 +300,72 @@ class Renderer:
             return local
         return _gather(np.append(tris, len(self.triangles)).astype(self._index_dtype), local)
 
+    def _hits(self, verts: np.ndarray, tri_idx: np.ndarray) -> _Hits:
+        """The first hit of every pixel's ray with the triangles ``tri_idx`` posed at ``verts``.
+
+        While the static part stands still in the camera, its hits are cast once and each frame
+        casts only the other triangles (moving parts, hand), in the pixels of their projected
+        bounding box, keeping the nearer hit. That is the full cast's result: a ray's hit
+        distance and barycentric coordinates on a triangle do not depend on the other triangles
+        in the scene; where a static and a moving triangle are hit at exactly the same distance
+        the full scene decides, as it would have.
+        """
+        static_v = verts[self._static_vertices]
+        if self._static_key is None or not np.array_equal(static_v, self._static_key):
+            previous, self._last_static_vertices = self._last_static_vertices, static_v
+            self._static_hits = self._static_key = None
+            if previous is None or not np.array_equal(static_v, previous):
+                return self._cast(verts, tri_idx)
+            # At rest in two frames running: likely to stay so.
+            self._static_hits = self._cast(verts, self._static_tris)
+            self._static_key = static_v
+        moving = tri_idx[self.tri_owner[tri_idx] != 0]
+        out = self._static_hits.copy()
+        if len(moving) == 0:
+            return out
+        box = self._pixel_box(verts[np.unique(self.triangles[moving])])
+        if box is None:
+            return out
+        rows, cols = box
+        m = self._cast(verts, moving, self._rays_np[rows, cols])
+        z = out.z[rows, cols]
+        tie = (m.z == z) & np.isfinite(z)
+        nearer = m.z < z
+        np.copyto(z, m.z, where=nearer)
+        np.copyto(out.tri[rows, cols], m.tri, where=nearer)
+        np.copyto(out.bary[rows, cols], m.bary, where=nearer[..., None])
+        if tie.any():
+            v, u = np.nonzero(tie)
+            v += rows.start
+            u += cols.start
+            full = self._cast(verts, tri_idx, self._rays_np[v, u])
+            out.z[v, u], out.tri[v, u], out.bary[v, u] = full.z, full.tri, full.bary
+        return out
+
+    def _pixel_box(self, points: np.ndarray) -> tuple[slice, slice] | None:
+        """Rows and columns of the pixels whose rays can meet the convex hull of points (N, 3)
+        in the camera frame: all pixels if a point is not in front of the camera, None if the
+        box misses the image."""
+        opts = self.options
+        H, W = opts.height, opts.width
+        if points[:, 2].min() <= 1e-6:
+            return slice(0, H), slice(0, W)
+        u = points[:, 0] / points[:, 2] * opts.fx + opts.cx
+        v = points[:, 1] / points[:, 2] * opts.fy + opts.cy
+        # One pixel of margin on every side covers the rounding of the hits on the hull's edges.
+        c0, c1 = max(int(np.floor(u.min())) - 1, 0), min(int(np.ceil(u.max())) + 2, W)
+        r0, r1 = max(int(np.floor(v.min())) - 1, 0), min(int(np.ceil(v.max())) + 2, H)
+        if c0 >= c1 or r0 >= r1:
+            return None
+        return slice(r0, r1), slice(c0, c1)
+
     def render(self, k: int) -> tuple[Frame, FrameTruth]:
         """Render frame k: the Frame and its FrameTruth."""
         import cv2
 
         opts = self.options
         verts, tri_idx = self._posed_mesh(k)
-        hits = self._cast(verts, tri_idx)
+        hits = self._hits(verts, tri_idx)
         z, tri, bary = hits.z, hits.tri, hits.bary
         valid = np.isfinite(z)
 
