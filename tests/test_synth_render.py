@@ -240,7 +240,8 @@ def _flush_drawer_scene():
 
 
 @pytest.mark.parametrize(("scene", "hand"), [
-    (get_scene("cabinet"), True), (get_scene("chain"), False), (_flush_drawer_scene(), True),
+    (get_scene("cabinet"), True), (get_scene("chain"), False), (get_scene("free"), True),
+    (_flush_drawer_scene(), True),
 ])
 def test_static_camera_cache_renders_the_frames_of_the_full_cast(scene, hand):
     opts = SynthOptions(frames=40, width=320, height=240, fx=262.5, fy=262.5, hand=hand)

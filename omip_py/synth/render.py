@@ -81,6 +81,9 @@ _CONTRAST_HAND = (0.55, 0.90)
 #: 320x240, where the room's pattern is coarser to stay above the pixel scale, it is stretched
 #: less.
 MOVING_MIN_WAVELENGTH_M = 0.04
+# Barycentric distance to a triangle's edge below which a hit may be on the edge (and tie with
+# the triangle across it): far above the rounding of embree's barycentrics, far below a pixel.
+_EDGE_BARY = 1e-4
 _LIGHT_W = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
@@ -247,6 +250,10 @@ class Renderer:
         self._rays = o3d.core.Tensor(rays)
         self._inv_ray_norm = (1.0 / np.linalg.norm(rays[..., 3:], axis=2)).astype(np.float32)
         self._T_ck_w = np.linalg.inv(self.motion.T_w_ck)
+        # Box of each triangle (12 a box, in order), for the outlines of the boxes in an image.
+        n_boxes = T // 12
+        box_dtype = np.uint8 if n_boxes < 255 else np.uint16
+        self._tri_box = np.append(np.arange(T) // 12, np.iinfo(box_dtype).max).astype(box_dtype)
         self._static_tris = np.nonzero(self.tri_owner == 0)[0]
         self._static_vertices = np.unique(self.triangles[self._static_tris])
         self._static_hits: _Hits | None = None
@@ -305,10 +312,11 @@ class Renderer:
 
         While the static part stands still in the camera, its hits are cast once and each frame
         casts only the other triangles (moving parts, hand), in the pixels of their projected
-        bounding box, keeping the nearer hit. That is the full cast's result: a ray's hit
+        bounding box, keeping the nearer hit. That gives the full cast's result: a ray's hit
         distance and barycentric coordinates on a triangle do not depend on the other triangles
-        in the scene; where a static and a moving triangle are hit at exactly the same distance
-        the full scene decides, as it would have.
+        in the scene, and where two triangles may be hit at the same distance (a static and a moving
+        one at exactly the same depth, a shared edge, boxes touching) the full scene decides
+        (``_recast_ties``), as it would have.
         """
         static_v = verts[self._static_vertices]
         if self._static_key is None or not np.array_equal(static_v, self._static_key):
@@ -321,10 +329,9 @@ class Renderer:
             self._static_key = static_v
         moving = tri_idx[self.tri_owner[tri_idx] != 0]
         out = self._static_hits.copy()
-        if len(moving) == 0:
-            return out
-        box = self._pixel_box(verts[np.unique(self.triangles[moving])])
+        box = self._pixel_box(verts[np.unique(self.triangles[moving])]) if len(moving) else None
         if box is None:
+            self._recast_ties(verts, tri_idx, out, np.zeros(out.z.shape, dtype=bool))
             return out
         rows, cols = box
         m = self._cast(verts, moving, self._rays_np[rows, cols])
@@ -334,13 +341,41 @@ class Renderer:
         np.copyto(z, m.z, where=nearer)
         np.copyto(out.tri[rows, cols], m.tri, where=nearer)
         np.copyto(out.bary[rows, cols], m.bary, where=nearer[..., None])
-        if tie.any():
-            v, u = np.nonzero(tie)
-            v += rows.start
-            u += cols.start
-            full = self._cast(verts, tri_idx, self._rays_np[v, u])
-            out.z[v, u], out.tri[v, u], out.bary[v, u] = full.z, full.tri, full.bary
+        suspect = np.zeros(out.z.shape, dtype=bool)
+        suspect[rows, cols] = tie
+        self._recast_ties(verts, tri_idx, out, suspect)
         return out
+
+    def _recast_ties(self, verts: np.ndarray, tri_idx: np.ndarray, hits: _Hits,
+                     suspect: np.ndarray) -> None:
+        """Cast the full scene again, in place, where a cast of part of it may have kept another
+        of two triangles hit at the same distance than the full scene keeps.
+
+        Which of two such triangles a cast keeps depends on the order in which its BVH visits
+        them. Two triangles are hit at the same point where they share an edge (the hit is on an
+        edge of its triangle) or where boxes touch or cross (beside another box in the image);
+        pixels at the image's border have neighbours out of view, so they are cast again too.
+
+        Args:
+            verts, tri_idx: the posed mesh and its triangles present.
+            hits: the hits to correct.
+            suspect: (H, W) bool, further pixels to cast again.
+        """
+        import cv2
+
+        ids = _gather(self._tri_box, hits.tri)
+        kernel = np.ones((3, 3), np.uint8)
+        # Constant borders unlike every id: border pixels are cast again.
+        lo = cv2.erode(ids, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        hi = cv2.dilate(ids, kernel, borderType=cv2.BORDER_CONSTANT,
+                        borderValue=int(np.iinfo(ids.dtype).max))
+        suspect |= lo != hi
+        b = hits.bary
+        edge = np.minimum(np.minimum(b[..., 0], b[..., 1]), 1.0 - b[..., 0] - b[..., 1])
+        suspect |= (edge < _EDGE_BARY) & np.isfinite(hits.z)
+        v, u = np.nonzero(suspect)
+        full = self._cast(verts, tri_idx, self._rays_np[v, u])
+        hits.z[v, u], hits.tri[v, u], hits.bary[v, u] = full.z, full.tri, full.bary
 
     def _pixel_box(self, points: np.ndarray) -> tuple[slice, slice] | None:
         """Rows and columns of the pixels whose rays can meet the convex hull of points (N, 3)
