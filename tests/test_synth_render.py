@@ -259,3 +259,20 @@ def test_static_camera_cache_renders_the_frames_of_the_full_cast(scene, hand):
         static = fast._cast(verts, fast._static_tris)
         moving = fast._cast(verts, tri_idx[fast.tri_owner[tri_idx] != 0])
         assert np.sum((static.z == moving.z) & np.isfinite(static.z)) > 100
+
+
+@pytest.mark.parametrize("name", ["door", "cabinet", "chain"])
+def test_moving_camera_casts_the_faces_turned_towards_it_with_the_full_casts_hits(name):
+    opts = SynthOptions(frames=300, camera="moving", hand=True, noise="none")
+    r = Renderer(get_scene(name), opts)
+    differing = 0
+    for k in range(0, 300, 30):
+        verts, tri_idx = r._posed_mesh(k)
+        front = r._front_faces(verts, tri_idx)
+        # a box seen from outside shows one to three of its six faces
+        per_box = np.bincount(r._tri_box[front], minlength=len(tri_idx) // 12)
+        assert per_box.min() >= 2 and per_box.max() <= 6
+        full, culled = r._cast(verts, tri_idx), r._cast(verts, front)
+        differing += int(np.sum((full.tri != culled.tri) | (full.z != culled.z)))
+    # a ray grazing a box's outline, or two faces hit at one point, may differ
+    assert differing <= 10
