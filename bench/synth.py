@@ -1,6 +1,6 @@
 """Speed of the synthetic scene renderer and of the analytic point tracks; prints one table.
 
-Usage: OPENBLAS_NUM_THREADS=1 python bench/synth.py [--frames N] [--width W --height H]
+Usage: OPENBLAS_NUM_THREADS=1 python bench/synth.py [--frames N] [--width W --height H] [--camera static]
 
 For each scene: milliseconds per rendered frame (ray casting, texture, labels, kinect noise): the
 median and the fastest over the frames after a warm-up frame, and the CPU time of all threads
@@ -27,6 +27,8 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--scenes", nargs="*", default=list_scenes())
+    parser.add_argument("--camera", choices=["moving", "static"], default="moving",
+                        help="camera of the renderings (static: the static part's hits cached)")
     args = parser.parse_args()
     import cv2
 
@@ -37,7 +39,7 @@ def main() -> None:
     all_ms = []
     for name in args.scenes:
         opts = SynthOptions(frames=300, width=args.width, height=args.height, fx=focal, fy=focal,
-                            camera="moving", hand=True)
+                            camera=args.camera, hand=True)
         r = Renderer(get_scene(name), opts)
         r.render(0)
         ms = []
@@ -54,7 +56,7 @@ def main() -> None:
         print(f"{name:8s}  {np.median(ms):8.1f}  {np.min(ms):6.1f}  {cpu_ms:6.1f}  "
               f"{tracks_s:8.2f}")
     print(f"all scenes: median {np.median(all_ms):.1f} ms per {args.width}x{args.height} frame "
-          f"(kinect noise, moving camera, hand); load average after: {os.getloadavg()[0]:.2f}")
+          f"(kinect noise, {args.camera} camera, hand); load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
