@@ -212,7 +212,8 @@ class JointFilter:
         n_rejected: consecutive measurements rejected as outliers.
         n_restarts: restarts after runs of rejected measurements.
         value_range: [min, max] of the joint value since the filter's geometry was last fitted
-            (model selection weighs ``evidence_range``, the same until a restart).
+            (model selection weighs ``evidence_range``, the same until a restart from recent
+            poses, which only the revolute filter makes).
         tracked_range: [min, max] of the joint value followed since a restart from recent
             measurements only (None before one).
         T_ref: the filter's estimate of the reference relative pose (4, 4).
@@ -238,6 +239,7 @@ class JointFilter:
         self.n_rejected = 0
         self.n_restarts = 0
         self._restarted = False
+        self._window_values = np.zeros(0)
         self.tracked_range: list[float] | None = None
         self.ekf: ExtendedKalmanFilter | None = None
         self.value_range = [0.0, 0.0]
@@ -362,22 +364,26 @@ class JointFilter:
         if self.initialized and self._restarted:
             self._restarted = False
             if not self._fits_whole_history():
-                self.tracked_range = [self.value, self.value]
+                v = np.append(self._window_values, self.value)
+                self.tracked_range = [float(v.min()), float(v.max())]
 
     def _fits_whole_history(self) -> bool:
-        """Whether (re)initialisation fits the pair's whole history (else recent measurements)."""
+        """Whether (re)initialisation fits the pair's whole history (else recent measurements,
+        the values of those it explains in ``_window_values``)."""
         return True
 
     @property
     def evidence_range(self) -> list[float]:
         """[min, max] of the joint value the filter has followed: ``value_range``, or after a
-        restart from recent measurements only, the values since the restart.
+        restart from recent measurements only, the values of those the new fit explains and
+        the values since.
 
         Such a restart puts the way from the reference into ``value_range`` without having
-        followed it. Model selection weighs this range instead: a box carried freely and put
+        followed it. Model selection weighs this range instead: any one displacement is a screw,
+        and at rest a joint predicts better than a free motion, so a box carried freely and put
         down was otherwise, after a few frames at rest, a revolute joint with the angle of its
-        whole path as its range (any one displacement is a screw, and at rest a joint predicts
-        better than a free motion). A restart that fits the whole history (the line of a slide,
+        whole path as its range. A door that restarts after an occlusion keeps the swing of the
+        window it is refitted to. A restart that fits the whole history (the line of a slide,
         the circle of a path of positions) explains all of it.
         """
         return self.value_range if self.tracked_range is None else self.tracked_range
@@ -606,6 +612,11 @@ class RevoluteFilter(JointFilter):
         dt = _frame_dt(history)
         rate = float(thetas[-1] - thetas[-2]) / dt if len(thetas) >= 2 else 0.0
         lever = float(np.linalg.norm(self.T_ref0[:3, 3] - p))
+        # The measurements of the window that the fitted joint explains (a free motion that has
+        # come to rest fits a screw through its rest pose, not the motion before it).
+        resid = np.linalg.norm(W[:, 3:] - (A @ p).reshape(-1, 3), axis=1)
+        explained = resid < 3.0 * (sp + lever * sr)
+        self._window_values = thetas[explained] if explained.any() else thetas[-1:]
         spread = float(np.sqrt(np.sum(thetas**2)))
         ang_std = min(1.0, 2.0 * sr / spread)
         pt_std = min(2.0, 2.0 * (sp + lever * sr) / spread)

@@ -229,3 +229,20 @@ def test_free_object_put_down_is_never_a_joint(seed):
     assert start is not None and start < 60
     wrong = [k for k, t in enumerate(types) if k >= start and t != "disconnected"]
     assert not wrong, f"wrong type at frames {wrong} (motion significant from {start})"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_door_stays_revolute_after_an_occlusion_restarts_its_filter(seed):
+    # Ten gross poses in a row (a hand over the door) make the revolute filter restart from the
+    # recent poses; the swing it is refitted to still counts as followed.
+    g = generate_track("revolute_vertical", 150, rot_noise_deg=0.5, pos_noise_m=0.002, seed=seed)
+    poses = g.poses.copy()
+    rng = np.random.default_rng(seed)
+    for k in range(110, 120):
+        poses[k] = poses[k] @ se3.exp(np.concatenate([rng.normal(0, 0.2, 3),
+                                                      rng.normal(0, 0.1, 3)]))
+    est = estimate_track(poses_to_track(poses), g.stamps, refine=False)
+    types = _types(est)
+    assert est.joint_sets[-1].joints[0].type == "revolute"
+    wrong = [k for k, t in enumerate(types) if k >= 120 and t != "revolute"]
+    assert not wrong, f"wrong type at frames {wrong} after the occlusion"
