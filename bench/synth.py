@@ -1,6 +1,7 @@
 """Speed of the synthetic scene renderer and of the analytic point tracks; prints one table.
 
-Usage: OPENBLAS_NUM_THREADS=1 python bench/synth.py [--frames N] [--width W --height H] [--camera static]
+Usage: OPENBLAS_NUM_THREADS=1 python bench/synth.py [--frames N] [--width W --height H]
+       [--camera static]
 
 For each scene: milliseconds per rendered frame (ray casting, texture, labels, kinect noise): the
 median and the fastest over the frames after a warm-up frame, and the CPU time of all threads
@@ -56,7 +57,8 @@ def main() -> None:
         print(f"{name:8s}  {np.median(ms):8.1f}  {np.min(ms):6.1f}  {cpu_ms:6.1f}  "
               f"{tracks_s:8.2f}")
     print(f"all scenes: median {np.median(all_ms):.1f} ms per {args.width}x{args.height} frame "
-          f"(kinect noise, {args.camera} camera, hand); load average after: {os.getloadavg()[0]:.2f}")
+          f"(kinect noise, {args.camera} camera, hand); "
+          f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -200,10 +200,13 @@ def _without_still_points(fit, idx: np.ndarray, p0: np.ndarray, p1: np.ndarray, 
 
 def _rotation_std_deg(points: np.ndarray, covs: np.ndarray) -> float:
     """The 1-sigma error (deg) of a rotation fitted to points (K, 3) with covariances (K, 3, 3),
-    about their principal axis (the worst determined): noise over spread across that axis."""
+    about their principal axis (the worst determined): the points' noise over the root sum of
+    squares of their distances from that axis."""
+    if len(points) < 3:
+        return float("inf")
     sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     noise = float(np.sqrt(np.mean(np.trace(covs, axis1=1, axis2=2)) / 3.0))
-    return float(np.degrees(noise / max(sv[1], 1e-9)))
+    return float(np.degrees(noise / max(float(np.hypot(sv[1], sv[2])), 1e-9)))
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:

@@ -276,3 +276,17 @@ def test_moving_camera_casts_the_faces_turned_towards_it_with_the_full_casts_hit
         differing += int(np.sum((full.tri != culled.tri) | (full.z != culled.z)))
     # a ray grazing a box's outline, or two faces hit at one point, may differ
     assert differing <= 10
+
+
+def test_wide_triangle_indices_render_the_same_frames_as_byte_indices():
+    # Scenes of more than 21 boxes index their triangles with intp instead of a byte (cv2.LUT).
+    opts = SynthOptions(frames=20, width=320, height=240, fx=262.5, fy=262.5, hand=True)
+    scene = get_scene("cabinet")
+    byte, wide = Renderer(scene, opts), Renderer(scene, opts)
+    assert byte._index_dtype == np.uint8
+    wide._index_dtype = np.intp
+    for k in (0, 3, 12, 19):
+        (fa, ta), (fb, tb) = byte.render(k), wide.render(k)
+        assert fa.rgb.tobytes() == fb.rgb.tobytes(), k
+        assert fa.depth.tobytes() == fb.depth.tobytes(), k
+        assert ta.labels.tobytes() == tb.labels.tobytes(), k

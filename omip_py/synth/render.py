@@ -189,7 +189,7 @@ class Renderer:
         self.texture = _texture(options.seed, min_wavelength)
         moving_scale = max(1.0, MOVING_MIN_WAVELENGTH_M / min_wavelength)
         rng = np.random.default_rng([options.seed, 7])
-        verts, tris, tex, owner, tint, contrast = [], [], [], [], [], []
+        verts, tris, tex, owner, tint, contrast, box_of = [], [], [], [], [], [], []
         boxes = [(i, j, b) for i, p in enumerate(scene.parts) for j, b in enumerate(p.boxes)]
         boxes += [(OCCLUDER_LABEL, 0, b) for b in scene.hand_boxes]
         for lab, j, box in boxes:
@@ -202,6 +202,7 @@ class Renderer:
             scale = moving_scale if lab != 0 else 1.0
             tex.append(uv / (TEXEL_M * scale) + offsets)
             owner.append(np.full(len(t), lab))
+            box_of.append(np.full(len(t), len(box_of)))
             shade = rng.uniform(0.95, 1.05, (6, 1))
             base = _HAND_TINT if lab == OCCLUDER_LABEL else _PART_TINTS[lab % len(_PART_TINTS)]
             tint.append(np.repeat(base[None] * shade, 2, axis=0))
@@ -236,8 +237,8 @@ class Renderer:
         self._tri_colour[:-1, 3:6] = self.tri_tint * gain * 250.0
         self._tri_colour[-1, 0:3] = 30.0
         self._tri_label = np.append(self.tri_owner, np.int16(NO_LABEL))
-        # Triangle indices of the pixels fit a byte in every scene (at most 21 boxes), where a
-        # gather from a per-triangle table is a cv2.LUT.
+        # Triangle indices of the pixels fit a byte up to 21 boxes (every scene has fewer), where
+        # a gather from a per-triangle table is a cv2.LUT.
         self._index_dtype = np.uint8 if T + 1 <= 256 else np.intp
         self._noise = _NoisePool(options.height, options.width, options.seed)
         W, H = options.width, options.height
@@ -250,10 +251,9 @@ class Renderer:
         self._rays = o3d.core.Tensor(rays)
         self._inv_ray_norm = (1.0 / np.linalg.norm(rays[..., 3:], axis=2)).astype(np.float32)
         self._T_ck_w = np.linalg.inv(self.motion.T_w_ck)
-        # Box of each triangle (12 a box, in order), for the outlines of the boxes in an image.
-        n_boxes = T // 12
-        box_dtype = np.uint8 if n_boxes < 255 else np.uint16
-        self._tri_box = np.append(np.arange(T) // 12, np.iinfo(box_dtype).max).astype(box_dtype)
+        # Box of each triangle, for the outlines of the boxes in an image.
+        box_dtype = np.uint8 if len(box_of) < 255 else np.uint16
+        self._tri_box = np.append(np.concatenate(box_of), np.iinfo(box_dtype).max).astype(box_dtype)
         self._static_tris = np.nonzero(self.tri_owner == 0)[0]
         self._static_vertices = np.unique(self.triangles[self._static_tris])
         self._static_hits: _Hits | None = None
@@ -310,13 +310,17 @@ class Renderer:
     def _hits(self, verts: np.ndarray, tri_idx: np.ndarray) -> _Hits:
         """The first hit of every pixel's ray with the triangles ``tri_idx`` posed at ``verts``.
 
-        While the static part stands still in the camera, its hits are cast once and each frame
-        casts only the other triangles (moving parts, hand), in the pixels of their projected
-        bounding box, keeping the nearer hit. That gives the full cast's result: a ray's hit
-        distance and barycentric coordinates on a triangle do not depend on the other triangles
-        in the scene, and where two triangles may be hit at the same distance (a static and a moving
-        one at exactly the same depth, a shared edge, boxes touching) the full scene decides
-        (``_recast_ties``), as it would have.
+        With a moving camera: one cast of the faces turned towards the camera
+        (``_front_faces``). While the static part stands still in the camera, its hits are cast
+        once and each frame casts only the other triangles (moving parts, hand), in the pixels
+        of their projected bounding box, keeping the nearer hit. A ray's hit distance and
+        barycentric coordinates on a triangle do not depend on the other triangles in the
+        scene; where two triangles may be hit at the same distance -- a static and a moving one
+        at exactly the same depth, a shared edge, boxes touching -- the full scene decides
+        (``_recast_ties``), as it would have. (Coplanar overlapping faces within one of the two
+        casts, which the scenes do not have, would be decided by that cast.) Measured on every
+        scene, static camera, with and without the hand, 60 frames each: the full cast's hits
+        at every pixel.
         """
         if self.options.camera == "moving":
             return self._cast(verts, self._front_faces(verts, tri_idx))
@@ -538,8 +542,8 @@ def _gather(table: np.ndarray, index: np.ndarray, out: np.ndarray | None = None)
 
     Args:
         table: (N,) or (N, C) values.
-        index: (H, W) indices; uint8 (then N <= 256) or intp. With a (N, C) table a uint8 index
-            has C channels (H, W, C), all equal.
+        index: (H, W) or (M,) indices; uint8 (then N <= 256) or intp. With a (N, C) table a
+            uint8 index has C channels (H, W, C), all equal.
         out: (H, W) or (H, W, C) array of the table's dtype to write into, or None.
 
     Returns:
@@ -548,7 +552,7 @@ def _gather(table: np.ndarray, index: np.ndarray, out: np.ndarray | None = None)
     import cv2
 
     if index.dtype != np.uint8:
-        return np.take(table, index if index.ndim == 2 else index[..., 0], axis=0, out=out)
+        return np.take(table, index[..., 0] if index.ndim == 3 else index, axis=0, out=out)
     lut = np.zeros((256,) + table.shape[1:], table.dtype)
     lut[:len(table)] = table
     if table.ndim == 2:
