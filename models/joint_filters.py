@@ -197,6 +197,14 @@ def _rate_block(acc: float, dt: float) -> np.ndarray:
     return qc * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
 
 
+def _widened(bounds: list[float], values: np.ndarray | float) -> list[float]:
+    """[min, max] bounds widened to take in values (a scalar or an array, possibly empty)."""
+    values = np.atleast_1d(values)
+    if values.size == 0:
+        return list(bounds)
+    return [min(bounds[0], float(values.min())), max(bounds[1], float(values.max()))]
+
+
 class JointFilter:
     """Base of the four filters: the common predict/correct cycle of one model of a pair.
 
@@ -263,10 +271,7 @@ class JointFilter:
         self.value_range = [min(0.0, self.value), max(0.0, self.value)]
 
     def _extend_range(self, values: np.ndarray | float) -> None:
-        self.value_range = [
-            min(self.value_range[0], float(np.min(values))),
-            max(self.value_range[1], float(np.max(values))),
-        ]
+        self.value_range = _widened(self.value_range, values)
 
     # -- per frame -------------------------------------------------------------------------
     def predict(self, dt: float) -> None:
@@ -329,8 +334,7 @@ class JointFilter:
         if self.initialized:
             self._extend_range(self.value)
             if self.tracked_range is not None:
-                v = self.value
-                self.tracked_range = [min(self.tracked_range[0], v), max(self.tracked_range[1], v)]
+                self.tracked_range = _widened(self.tracked_range, self.value)
         return ll
 
     # -- hooks -----------------------------------------------------------------------------
@@ -364,8 +368,7 @@ class JointFilter:
         if self.initialized and self._restarted:
             self._restarted = False
             if not self._fits_whole_history():
-                v = np.append(self._window_values, self.value)
-                self.tracked_range = [float(v.min()), float(v.max())]
+                self.tracked_range = _widened([self.value, self.value], self._window_values)
 
     def _fits_whole_history(self) -> bool:
         """Whether (re)initialisation fits the pair's whole history (else recent measurements,
