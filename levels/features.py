@@ -158,6 +158,10 @@ class FeatureTracker:
             lost_ids=lost_ids,
         )
 
+    def predict(self, stamp: float, prediction: FeaturePrediction | None = None) -> None:
+        """Level 1 is the bottom level: it hands no prediction down (the ``Level`` protocol)."""
+        return None
+
     # ------------------------------------------------------------------------------------------
     def _density_space(self, points: np.ndarray) -> np.ndarray:
         """Coordinates (N, 3) in which density is counted with a fixed radius."""

@@ -403,13 +403,14 @@ class JointLevel:
     # ---------------------------------------------------------------------------------------
     # predict
     # ---------------------------------------------------------------------------------------
-    def predict(self, stamp: float) -> BodyPrediction:
+    def predict(self, stamp: float, prediction: None = None) -> BodyPrediction:
         """Kinematic prediction of every tree child's pose at ``stamp`` (level 2's hypothesis).
 
         A child's pose is its parent's predicted pose (the identity for body 0, the kinematic
         prediction for a parent that is itself a tree child, else the parent's constant-velocity
         prediction) composed with the current relative pose advanced along the joint by
-        ``q_dot * dt`` (unchanged for rigid joints).
+        ``q_dot * dt`` (unchanged for rigid joints). ``prediction`` is unused (level 3 is the top
+        level).
 
         Returns:
             The predicted poses ``T_c0_b`` (4, 4) and covariances (6, 6, body frame).

@@ -14,7 +14,7 @@ from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
-from omip_py.models.rigid_fit import kabsch, ransac_rigid
+from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid
 
 __all__ = ["Birth", "find_births", "largest_group", "link_distance"]
 
@@ -149,7 +149,7 @@ def _births_in_segment(
         if _rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
             continue
         birth = _trajectory(
-            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config
+            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config, rng
         )
         if birth is not None:
             out.append(birth)
@@ -177,8 +177,15 @@ def largest_group(points: np.ndarray, link: float) -> np.ndarray:
     return labels == np.bincount(labels).argmax()
 
 
-def _without_still_points(fit, idx: np.ndarray, p0: np.ndarray, p1: np.ndarray, covs: np.ndarray,
-                          w0: int, config: RigidBodiesConfig) -> np.ndarray:
+def _without_still_points(
+    fit: RansacResult,
+    idx: np.ndarray,
+    p0: np.ndarray,
+    p1: np.ndarray,
+    covs: np.ndarray,
+    w0: int,
+    config: RigidBodiesConfig,
+) -> np.ndarray:
     """The moving inliers (indices into the segment) of a moving consensus (see the caller)."""
     q0, q1, T = p0[fit.inliers], p1[fit.inliers], fit.T
     shift = np.linalg.norm(q1 - q0, axis=1)
@@ -224,6 +231,7 @@ def _trajectory(
     w0: int,
     stamps: dict[int, float],
     config: RigidBodiesConfig,
+    rng: np.random.Generator,
 ) -> Birth | None:
     """Fit the pose at every frame of the window from ``w0``, drop features inconsistent with it
     anywhere, then carry the trajectory back over the earlier frames in which enough of the
@@ -250,7 +258,7 @@ def _trajectory(
     q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
     q = np.where(pr_w[..., None], q, np.nan)
     points_b = np.nanmean(q[:, good], axis=0)
-    earlier = _earlier_poses(points_b, pts[:w0, good], present[:w0, good], config)
+    earlier = _earlier_poses(points_b, pts[:w0, good], present[:w0, good], config, rng)
     poses = np.concatenate([earlier, poses])
     frames = list(frames[w0 - len(earlier) :])
     if len(earlier):
@@ -265,7 +273,11 @@ def _trajectory(
 
 
 def _earlier_poses(
-    points_b: np.ndarray, pts: np.ndarray, present: np.ndarray, config: RigidBodiesConfig
+    points_b: np.ndarray,
+    pts: np.ndarray,
+    present: np.ndarray,
+    config: RigidBodiesConfig,
+    rng: np.random.Generator,
 ) -> np.ndarray:
     """Poses (E, 4, 4) of the body at the last E frames before its window, going back while
     enough of its features were tracked and agree on a rigid pose.
@@ -274,7 +286,8 @@ def _earlier_poses(
         points_b: body-frame coordinates (K, 3) of the features.
         pts: their positions (W0, K, 3) in the earlier frames (NaN: unseen).
         present: (W0, K) bool.
-        config: minimum support and inlier threshold.
+        config: minimum support, inlier threshold and RANSAC iterations.
+        rng: the level's seeded generator.
     """
     need = max(6, config.min_features // 2)
     out: list[np.ndarray] = []
@@ -283,7 +296,7 @@ def _earlier_poses(
         if m.sum() < need:
             break
         fit = ransac_rigid(
-            points_b[m], pts[w, m], config.ransac_threshold_m, 20, np.random.default_rng(w)
+            points_b[m], pts[w, m], config.ransac_threshold_m, config.ransac_iterations, rng
         )
         if fit.n_inliers < max(need, 0.8 * m.sum()):
             break

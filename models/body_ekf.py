@@ -258,7 +258,7 @@ def update(
     H = feature_jacobians(points_b)
     scale = min(1.0, noise.max_independent / n)
     info_prior = np.linalg.inv(est.cov)
-    delta = np.zeros(12)
+    delta: np.ndarray = np.zeros(12)
     for _ in range(iterations):
         pose = est.pose @ se3.exp(delta[:6])
         W = np.linalg.inv(_body_frame_noise(pose, cov_c0, noise))

@@ -137,7 +137,8 @@ def refine_joint(
         p = p0 + B @ v.atVector(_P) if revolute else p0
         return a, da, p, B
 
-    def pose_error(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+    def pose_error(this: gtsam.CustomFactor, v: gtsam.Values, H: list[np.ndarray] | None
+                   ) -> np.ndarray:
         keys = this.keys()
         i = keys[-1] - _Q0
         a, da, p, dp = unpack(v)
@@ -157,7 +158,8 @@ def refine_joint(
                 H[k] = blk
         return e
 
-    def position_error(this: gtsam.CustomFactor, v: gtsam.Values, H: list | None) -> np.ndarray:
+    def position_error(this: gtsam.CustomFactor, v: gtsam.Values, H: list[np.ndarray] | None
+                   ) -> np.ndarray:
         keys = this.keys()
         i = keys[-1] - _Q0
         a, da, p, dp = unpack(v)

@@ -276,19 +276,31 @@ class JointSet:
 
 
 M = TypeVar("M", contravariant=True)
-P = TypeVar("P", contravariant=True)
+A = TypeVar("A", contravariant=True)
 S = TypeVar("S", covariant=True)
+B = TypeVar("B", covariant=True)
 
 
-class Level(Protocol[M, P, S]):
-    """A level of the recursive estimator.
+class Level(Protocol[M, A, S, B]):
+    """A level of the recursive estimator, as the per-frame loop drives it.
 
-    ``correct(measurement, prediction)`` folds the measurement from below into the state, with the
-    prediction of that measurement made by the level above at the previous step, and returns the
-    state. ``predict(stamp)`` returns this level's prediction of the measurement of the level below
-    at ``stamp``.
+    Type parameters: ``M`` the measurement from the level below (level 1: the ``Frame``), ``A``
+    the prediction of this level's state handed down by the level above (level 3: none), ``S``
+    the level's state after a correction, ``B`` the prediction it hands down to the level below
+    (level 1: none).
+
+    ``correct(measurement, prediction)`` folds the measurement into the state, with the level
+    above's prediction of that state for the measurement's time (None when there is none), and
+    returns the state. ``predict(stamp, prediction)`` returns this level's prediction of the
+    level below's state at ``stamp``, given the level above's prediction of this level's state at
+    the same time. The loop asks for predictions when the frame they are for arrives, so that
+    they are made for its real time (a dropped frame widens the step, it does not shift it).
+
+    The three levels: ``FeatureTracker`` is ``Level[Frame, FeaturePrediction, FeatureSet,
+    None]``, ``RigidBodyLevel`` is ``Level[FeatureSet, BodyPrediction, BodySet,
+    FeaturePrediction]`` and ``JointLevel`` is ``Level[BodySet, None, JointSet, BodyPrediction]``.
     """
 
-    def correct(self, measurement: M, prediction: P) -> S: ...
+    def correct(self, measurement: M, prediction: A | None, /) -> S: ...
 
-    def predict(self, stamp: float) -> object: ...
+    def predict(self, stamp: float, prediction: A | None = None, /) -> B: ...

@@ -1,10 +1,13 @@
 """The per-frame loop that wires the three levels: predictions go down, measurements go up.
 
-One frame, in order: level 1 tracks features into frame t from the feature predictions
-made at t-1; level 2 corrects every body with them, the kinematic prediction of level 3 made at t-1
-being one of its motion hypotheses; level 3 corrects every joint filter with the new body poses and
-predicts the body poses of t+1; level 2 predicts the features of t+1. The loop is synchronous and
-deterministic.
+One frame t, in order: level 3 predicts the body poses at t's stamp from its joints; level 2
+predicts the features at t from its bodies, taking the kinematic pose for a body whose winning
+hypothesis was the kinematic one; level 1 tracks its features into frame t from those predictions;
+level 2 corrects every body with them, the kinematic prediction being one of its motion
+hypotheses; level 3 corrects every joint filter with the new body poses. The predictions are made
+when the frame arrives, for its own stamp, so a dropped frame lengthens the step instead of
+leaving level 1 with predictions for a moment that never came. The loop is synchronous and
+deterministic; every level is an ``omip_py.estimator.Level``.
 
 Three ways in:
 - ``Tracker``: frames one at a time (a live camera);
@@ -33,6 +36,7 @@ from omip_py.estimator import (
     Frame,
     JointSet,
     JointState,
+    Level,
 )
 from omip_py.models import se3
 
@@ -165,11 +169,17 @@ class Tracker:
             self.config.rigid_bodies, self.config.segmentation, static_camera=pc.static_camera
         )
         self.joints = JointLevel(self.config.joints)
-        self._feature_prediction: FeaturePrediction | None = None
-        self._body_prediction: BodyPrediction | None = None
+        # The loop drives every level through the one interface (checked by mypy).
+        self.levels: tuple[
+            Level[Frame, FeaturePrediction, FeatureSet, None],
+            Level[FeatureSet, BodyPrediction, BodySet, FeaturePrediction],
+            Level[BodySet, None, JointSet, BodyPrediction],
+        ] = (self.features, self.rigid_bodies, self.joints)
+        self.body_prediction: BodyPrediction | None = None
+        """Level 3's prediction used at the last frame (None: none, or switched off)."""
+        self.feature_prediction: FeaturePrediction | None = None
+        """Level 2's feature prediction used at the last frame (None: none, or switched off)."""
         self._T_w_c0: np.ndarray | None = None
-        self._last_stamp: float | None = None
-        self._dt = 1.0 / 30.0
         self.frames_processed = 0
         self.level_ms_total = dict.fromkeys(LEVELS, 0.0)
         self.last: FrameEstimate | None = None
@@ -200,33 +210,53 @@ class Tracker:
             self._T_w_c0 = np.asarray(frame.T_world_camera, dtype=float)
         return se3.inverse(self._T_w_c0) @ np.asarray(frame.T_world_camera, dtype=float)
 
-    def step(self, frame: Frame) -> FrameEstimate:
-        """Process one frame through the three levels and return the estimates at it."""
-        pc = self.config.pipeline
-        ms: dict[str, float] = {}
-        if self._last_stamp is not None and frame.stamp > self._last_stamp:
-            self._dt = frame.stamp - self._last_stamp
+    def _predictions(
+        self, stamp: float
+    ) -> tuple[BodyPrediction | None, FeaturePrediction | None, float, float]:
+        """The predictions handed down for a frame at ``stamp``, made for that very time.
 
+        Level 3 predicts the body poses at ``stamp``; level 2 predicts the features from them (the
+        kinematic hypothesis) or, with ``use_joint_prediction`` off, from its own motion models
+        alone. Returns the body and feature predictions (None when off or before the first frame)
+        and the seconds each level spent on them.
+        """
+        pc = self.config.pipeline
+        if self.frames_processed == 0:
+            return None, None, 0.0, 0.0
         t0 = time.perf_counter()
-        feat_pred = self._feature_prediction if pc.use_feature_prediction else None
-        features = self.features.correct(frame, feat_pred)
+        features, rigid_bodies, joints = self.levels
+        body_pred = joints.predict(stamp, None) if pc.use_joint_prediction else None
         t1 = time.perf_counter()
-        body_pred = self._body_prediction if pc.use_joint_prediction else None
+        feat_pred = rigid_bodies.predict(stamp, body_pred) if pc.use_feature_prediction else None
+        features.predict(stamp, feat_pred)
+        t2 = time.perf_counter()
+        return body_pred, feat_pred, t1 - t0, t2 - t1
+
+    def step(self, frame: Frame) -> FrameEstimate:
+        """Process one frame through the three levels and return the estimates at it.
+
+        The predictions are made when the frame arrives, for its stamp: after a dropped frame they
+        are for the frame that came, not for the one that did not.
+        """
+        body_pred, feat_pred, s_joints, s_bodies = self._predictions(frame.stamp)
+        self.body_prediction, self.feature_prediction = body_pred, feat_pred
+        level1, _, level3 = self.levels
+        t0 = time.perf_counter()
+        features = level1.correct(frame, feat_pred)
+        t1 = time.perf_counter()
+        # level 2 also takes the camera pose when it is known (TF, or a static camera)
         bodies = self.rigid_bodies.correct(features, body_pred, self._camera_pose(frame))
         t2 = time.perf_counter()
-        joints = self.joints.correct(bodies)
-        next_stamp = frame.stamp + self._dt
-        self._body_prediction = self.joints.predict(next_stamp)
+        joints = level3.correct(bodies, None)
         t3 = time.perf_counter()
-        self._feature_prediction = self.rigid_bodies.predict(next_stamp)
-        t4 = time.perf_counter()
 
-        ms["features"] = 1e3 * (t1 - t0)
-        ms["rigid_bodies"] = 1e3 * ((t2 - t1) + (t4 - t3))
-        ms["joints"] = 1e3 * (t3 - t2)
+        ms = {
+            "features": 1e3 * (t1 - t0),
+            "rigid_bodies": 1e3 * ((t2 - t1) + s_bodies),
+            "joints": 1e3 * ((t3 - t2) + s_joints),
+        }
         for k, v in ms.items():
             self.level_ms_total[k] += v
-        self._last_stamp = frame.stamp
         self.frames_processed += 1
         self.last_frame = frame
         self.last = FrameEstimate(frame.index, frame.stamp, bodies.T_c0_ck, features, bodies,
@@ -283,7 +313,8 @@ def iter_estimates(
     """The per-frame estimates of a recording, frame by frame.
 
     Args:
-        path: a recording (see ``omip_py.io.open_recording``); ignored when ``recording`` is given.
+        path: a recording (see ``omip_py.io.open_recording``), None for the bundled sample;
+            ignored when ``recording`` is given.
         config: the configuration (defaults when None).
         recording: an already opened recording.
         start, duration, max_frames: the part of the recording to process.
@@ -299,7 +330,7 @@ def iter_estimates(
         return
     from omip_py.io import open_recording
 
-    with open_recording(path, **reader_options) as rec:
+    with open_recording(sample_path() if path is None else path, **reader_options) as rec:
         for frame in rec.frames(start=start, duration=duration, max_frames=max_frames):
             yield tracker.step(frame)
 

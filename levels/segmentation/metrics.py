@@ -7,13 +7,15 @@ a ground-truth segment left without one (fewer segments estimated) scores recall
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 __all__ = ["segmentation_scores"]
 
 
-def segmentation_scores(true_labels: np.ndarray, predicted_labels: np.ndarray) -> dict:
+def segmentation_scores(true_labels: np.ndarray, predicted_labels: np.ndarray) -> dict[str, Any]:
     """Precision, recall and F-measure per ground-truth segment, with Hungarian allocation.
 
     Args:

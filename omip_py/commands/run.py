@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print every setting with its default and meaning as TOML, and exit")
     parser.add_argument("--static-camera", action="store_true",
                         help="the camera does not move: skip the camera-motion estimate")
+    parser.add_argument("--no-tf", action="store_true",
+                        help="ignore the recording's camera poses (TF) and estimate the camera's "
+                             "motion from the static scene")
     parser.add_argument("--start", type=float, metavar="S",
                         help="skip the first S seconds of the recording")
     parser.add_argument("--duration", type=float, metavar="S", help="process S seconds only")
@@ -49,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
     if args.static_camera:
         config = dataclasses.replace(
             config, pipeline=dataclasses.replace(config.pipeline, static_camera=True)
+        )
+    if args.no_tf:
+        config = dataclasses.replace(
+            config, pipeline=dataclasses.replace(config.pipeline, use_tf=False)
         )
     if args.no_refine:
         config = dataclasses.replace(
