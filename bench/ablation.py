@@ -11,7 +11,8 @@ Three runs of the whole pipeline on the same rendered frames (camera estimated, 
 
 The scenes, variants of ``drawer`` (and ``door``) rendered with the synthetic renderer:
 
-- ``yank``: the drawer creeps 5 cm, then is pulled 21 cm in 13 frames (up to 3.6 cm a frame);
+- ``yank``: the drawer creeps 8 cm in 63 frames, then is pulled 18 cm in 11 frames (up to 3.1 cm
+  a frame); ``yank-fast`` the same pull in 6 frames (up to 5.4 cm a frame);
 - ``occluded``: a flat, textureless occluder (a hand) covers the moving part for 15 frames in the
   middle of its motion;
 - ``texture``: the moving part wears a 3D checker of 2.5 cm period (corners that all look alike),
@@ -19,9 +20,10 @@ The scenes, variants of ``drawer`` (and ``door``) rendered with the synthetic re
 - ``dropped``: 30 % of the frames dropped (gaps in the stamps).
 
 Reported per run: the tracks lost on the moving part (features on it in one frame, lost in the
-next), all tracks lost, the joint type, online and refined axis error, axis position error
-(revolute), value error at the last frame, latency (frames from onset until the type is right
-and the online axis within 5 degrees) and the acceptance bar.
+next), all tracks lost, the body-frames in which the kinematic hypothesis won level 2's update,
+the joint type, refined and online axis error, axis position error (revolute), value error at
+the last frame, latency (frames from onset until the type is right and the online axis within 5
+degrees) and the acceptance bar.
 
 Usage::
 
@@ -80,12 +82,13 @@ def _with_profile(spec: SceneSpec, part: int, profile: Profile) -> SceneSpec:
 def variants(seed: int) -> dict[str, Callable[[], Variant]]:
     """The scene variants of the ablation, by name (built on demand)."""
 
-    def yank() -> Variant:
-        frames = 180
-        # 5 cm slowly (1.3 mm a frame at most), then 21 cm in 13 frames (3.6 cm a frame at most)
-        profile = Profile(((0.0, 0.0), (0.1, 0.0), (0.55, 0.05), (0.62, 0.26), (1.0, 0.26)))
+    def yank(name: str, fast_u: float) -> Variant:
+        # 8 cm slowly (2.4 mm a frame at most: the body is born and its velocity known), then
+        # 18 cm in fast_u * 180 frames
+        profile = Profile(((0.0, 0.0), (0.1, 0.0), (0.45, 0.08), (0.45 + fast_u, 0.26),
+                           (1.0, 0.26)))
         spec = _with_profile(get_scene("drawer"), 1, profile)
-        return Variant("yank", spec, SynthOptions(frames=frames, seed=seed))
+        return Variant(name, spec, SynthOptions(frames=180, seed=seed))
 
     def occluded() -> Variant:
         opts = SynthOptions(frames=150, seed=seed)
@@ -113,7 +116,8 @@ def variants(seed: int) -> dict[str, Callable[[], Variant]]:
         start = truth.joints[0].onset + 30
         return Variant("door-occluded", spec, opts, _occluder(1, start, start + OCCLUSION_FRAMES))
 
-    return {"yank": yank, "occluded": occluded, "texture": texture, "dropped": dropped,
+    return {"yank": lambda: yank("yank", 0.06), "yank-fast": lambda: yank("yank-fast", 0.035),
+            "occluded": occluded, "texture": texture, "dropped": dropped,
             "door-occluded": door_occluded}
 
 
@@ -193,10 +197,12 @@ def run_mode(truth: SceneTruth, frames: list[tuple[Frame, FrameTruth]], mode: st
     moving = _moving_labels(truth)
     on_part: set[int] = set()
     part_lost = 0
+    kinematic = 0
     t0 = time.perf_counter()
     for frame, ft in frames:
         est = tracker.step(frame)
         estimates.append(est)
+        kinematic += sum(w == "kinematic" for w in tracker.rigid_bodies.winners().values())
         part_lost += len(on_part & set(est.features.lost_ids.tolist()))
         on_part = _features_on(est, ft, moving)
     result = tracker.finish(wall_s=time.perf_counter() - t0)
@@ -215,7 +221,7 @@ def run_mode(truth: SceneTruth, frames: list[tuple[Frame, FrameTruth]], mode: st
         "latency": j.latency_frames,
         "passed": report.passed,
         "bodies": report.moving_bodies,
-        "winners": dict(tracker.rigid_bodies.winners()),
+        "kinematic": kinematic,
     }
 
 
@@ -244,16 +250,17 @@ def iter_rows(names: list[str], seeds: list[int]) -> Iterator[tuple[str, int, st
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenes", nargs="+", default=["yank", "occluded", "texture", "dropped"],
-                        help="variants: yank occluded texture dropped door-occluded")
+                        help="variants: " + " ".join(variants(0)))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     args = parser.parse_args(argv)
-    print("| scene | seed | predictions | part tracks lost | all lost | type | axis deg "
-          "(online) | pos mm | value err | latency | bar |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| scene | seed | predictions | part tracks lost | all lost | kinematic wins | type | "
+          "axis deg (online) | pos mm | value err | latency | bar |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, seed, mode, r in iter_rows(args.scenes, args.seeds):
         unit = (1000.0, 1, " mm") if r["true_type"] == "prismatic" else (180 / np.pi, 2, " deg")
         value = _fmt(r["value"], unit[1], unit[0]) + (unit[2] if r["value"] is not None else "")
-        print(f"| {name} | {seed} | {mode} | {r['part_lost']} | {r['lost']} | {r['type']} | "
+        print(f"| {name} | {seed} | {mode} | {r['part_lost']} | {r['lost']} | {r['kinematic']} | "
+              f"{r['type']} | "
               f"{_fmt(r['axis'], 2)} ({_fmt(r['axis_online'], 2)}) | {_fmt(r['pos_mm'], 1)} | "
               f"{value} | {_fmt(r['latency'], 0)} | {'pass' if r['passed'] else 'FAIL'} |",
               flush=True)
