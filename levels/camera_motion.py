@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from omip_py.models import se3
-from omip_py.models.rigid_fit import RansacResult, ransac_rigid
+from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid
 
 __all__ = ["estimate_camera_pose", "extrapolate_pose"]
+
+_IRLS_ITERATIONS = 10
+"""Iterations at most of the reweighted refinement (it converges in a few)."""
 
 
 def estimate_camera_pose(
@@ -48,12 +51,38 @@ def estimate_camera_pose(
         return None
     S = covs_ck + np.eye(3) * model_std_m**2
     std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
-    fit = ransac_rigid(
-        points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng, scale=np.minimum(std, threshold)
-    )
+    scale = np.minimum(std, threshold)
+    fit = ransac_rigid(points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng, scale=scale)
     if fit.n_inliers < min_inliers:
         return None
-    return fit
+    return _reweighted(fit, points_ck, points_c0, np.sqrt(gate_chi2) * scale)
+
+
+def _reweighted(
+    fit: RansacResult, points_ck: np.ndarray, points_c0: np.ndarray, gate: np.ndarray
+) -> RansacResult:
+    """The RANSAC fit refined by iteratively reweighted least squares with Tukey's biweight
+    (weight ``(1 - (r / gate)^2)^2``, zero beyond each feature's gate (N,)).
+
+    A part that begins to move stays inside the hard gate of a fit that follows it partly, and a
+    least-squares refit over every inlier keeps that compromise (the camera was dragged along by
+    a drawer until its features held the static body); the biweight lowers the part's features
+    as their residuals grow, and the fit settles on the majority."""
+    T = fit.T
+    for _ in range(_IRLS_ITERATIONS):
+        r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
+        w = np.clip(1.0 - (r / gate) ** 2, 0.0, None) ** 2
+        if np.count_nonzero(w) < 3:
+            return fit
+        T_next = kabsch(points_ck, points_c0, weights=w)
+        moved, turned = se3.pose_error(T_next, T)
+        T = T_next
+        if moved < 1e-6 and turned < 1e-6:
+            break
+    r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
+    inliers = r < gate
+    rms = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
+    return RansacResult(T, inliers, rms)
 
 
 def extrapolate_pose(
