@@ -1,6 +1,7 @@
 """End-to-end ablation of the predictions fed down, on scenes where they should matter.
 
-Three runs of the whole pipeline on the same rendered frames (camera estimated, TF ignored):
+Three runs of the whole pipeline on the same rendered frames (static camera, its pose from the
+renderer's TF, so that the camera estimate plays no part):
 
 - ``full``: level 3's kinematic prediction reaches level 2 (one of its motion hypotheses, and the
   pose from which the features of a body it wins for are predicted) and level 2's feature
@@ -191,7 +192,7 @@ def _moving_labels(truth: SceneTruth) -> set[int]:
 
 def run_mode(truth: SceneTruth, frames: list[tuple[Frame, FrameTruth]], mode: str) -> dict:
     """One pipeline run over the frames with the predictions of ``mode``; its measures."""
-    config = with_pipeline(Config(), use_tf=False, **MODES[mode])
+    config = with_pipeline(Config(), **MODES[mode])
     tracker = Tracker(config)
     estimates: list[FrameEstimate] = []
     moving = _moving_labels(truth)

@@ -167,3 +167,20 @@ def test_a_yanked_drawer_is_followed_only_with_the_predictions_fed_down() -> Non
     assert value_full is not None and value_full <= 0.02
     assert value_cut is None or value_cut > 0.02
     assert lost_cut > 1.5 * lost_full
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["drawer", "door"])
+def test_moving_camera_without_tf_meets_the_bar(scene: str) -> None:
+    """The camera's motion estimated from the static scene (the true poses the frames carry are
+    ignored): the same bar as with a static camera, and a value within 2 cm / 3 degrees."""
+    from omip_py.benchmark import evaluate_scene, format_reports
+    from omip_py.synth import SynthOptions
+
+    report = evaluate_scene(scene, SynthOptions(frames=120, seed=1, camera="moving"),
+                            with_pipeline(Config(), use_tf=False))
+    assert report.passed, format_reports([report])
+    joint = report.joints[0]
+    assert joint.value_err is not None
+    assert joint.value_err <= (0.02 if joint.true_type == "prismatic" else np.radians(3.0))
+    assert joint.latency_frames is not None and joint.latency_frames <= 40
