@@ -1,8 +1,9 @@
 """The data exchanged between the levels, and the small protocol every level implements.
 
-Each level is a recursive estimator: ``correct`` takes the measurement from the level below (and the
-prediction of it made at the previous step) and returns the level's state; ``predict`` returns the
-prediction of the *next* measurement of the level below. Predictions go down, measurements go up.
+Each level is a recursive estimator (``Level``): ``correct`` takes the measurement from the level
+below and the level above's prediction of this level's state for the same moment, and returns the
+level's state; ``predict`` returns this level's prediction of the level below's state at a given
+stamp. Predictions go down, measurements go up.
 
 Every array documents its shape. Frames follow ``omip_py.models.se3``: level 1 works in the current
 camera frame k; level 2 and above work in ``camera0``, the first camera frame.
