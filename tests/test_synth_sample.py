@@ -47,8 +47,9 @@ def test_sample_is_made_by_the_documented_command():
     assert args.scene == truth.scene
     assert synth_command._options(args) == truth.options
     fresh = scene_truth(truth.scene, truth.options)
-    assert np.array_equal(fresh.T_c0_part, truth.T_c0_part)
-    assert np.array_equal(fresh.stamps, truth.stamps)
+    # floating-point poses: the last bits differ between machines (6.9e-18 against 0)
+    np.testing.assert_allclose(fresh.T_c0_part, truth.T_c0_part, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fresh.stamps, truth.stamps, rtol=0, atol=1e-9)
     # The stored images are those the renderer makes (depth PNG is lossless, colour is JPEG).
     renderer = Renderer(get_scene(truth.scene), truth.options)
     check = {0, 90, truth.n_frames - 1}
@@ -56,7 +57,12 @@ def test_sample_is_made_by_the_documented_command():
         for frame in rec.frames():
             if frame.index in check:
                 expected, ft = renderer.render(frame.index)
-                assert np.allclose(frame.depth, expected.depth, atol=1e-6, equal_nan=True)
+                # millimetre depth: a hit at a rounding boundary may land one step either side
+                # (the ray cast's last bits differ between machines)
+                assert np.array_equal(np.isnan(frame.depth), np.isnan(expected.depth))
+                diff = np.abs(frame.depth - expected.depth)[np.isfinite(frame.depth)]
+                assert diff.max() <= 0.001 + 1e-6
+                assert np.mean(diff > 1e-6) < 1e-3
                 assert np.abs(frame.rgb.astype(int) - expected.rgb).mean() < 6
                 if frame.index % 10 == 0 or frame.index == truth.n_frames - 1:
                     assert np.array_equal(read_labels(BAG, frame.index), ft.labels)
