@@ -79,7 +79,9 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         min_init_travel=config.min_init_travel_m,
         min_init_angle=np.deg2rad(config.min_init_angle_deg),
         outlier_prob=config.outlier_prob,
-        outlier_scale=config.outlier_scale,
+        outlier_rot=np.deg2rad(config.outlier_rot_deg),
+        outlier_pos=config.outlier_pos_m,
+        flip_prob=config.flip_prob,
         reinit_rejections=config.reinit_rejections,
         curvature_sigmas=config.curvature_sigmas,
         jump_prob=config.jump_prob,
@@ -500,15 +502,19 @@ class JointLevel:
                 meas = np.array([m.x for m in pair.history])
                 covs = np.array([m.R for m in pair.history])
                 ref = pair.T_ref[:3, 3]
+            # The measurements the online gate rejected are outliers for the refinement too.
+            keep = ~np.array(f.rejected[-len(meas):], dtype=bool)
+            if keep.sum() < max(3, len(meas) // 2):
+                keep[:] = True
             res = refine_joint(
                 js.type,
-                meas,
-                covs,
+                meas[keep],
+                covs[keep],
                 ref,
                 ref_cov=pair.cov_ref if self.kind == "pose" else _position_cov(pair),
                 axis0=f.axis,  # type: ignore[attr-defined]
                 point0=getattr(f, "point", np.zeros(3)),
-                values0=values0,
+                values0=values0[keep],
                 huber_k=self.config.refine_huber_k,
                 max_iterations=self.config.refine_max_iterations,
             )

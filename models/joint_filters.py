@@ -16,10 +16,14 @@ The two joint EKFs keep their axis as a unit vector and a 2-D tangent perturbati
 into the axis (and reset to zero) after each update, and the revolute axis point likewise. Joint
 values are accumulated, not re-read from a logarithm, so they unwrap past +-pi by construction.
 
-The likelihood is heavy-tailed: a mixture of the Gaussian predictive density and a wider one of
-weight ``outlier_prob``; an innovation that the wide component explains better is an outlier and
-does not update the filter. A joint filter that rejects too many measurements in a row is
-re-initialised from the latest one.
+The likelihood is heavy-tailed: a mixture of the model's Gaussian predictive density and ONE
+outlier density shared by all four models, uniform over a box of ``outlier_rot`` radians and
+``outlier_pos`` metres about any prediction (weight ``outlier_prob``). A gross pose therefore costs
+every model the same, ``log(outlier_prob * density)``, whatever its predictive covariance: with
+an outlier component scaled to each model's own covariance, the model with the widest prediction
+(the free motion) paid least for it. An innovation that the outlier density explains better than
+the model is an outlier and does not update the filter (the gate). A joint filter that rejects
+too many measurements in a row is re-initialised from the latest one.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ from omip_py.models.joint_models import (
 __all__ = [
     "FilterSettings",
     "Measurement",
+    "outlier_log_density",
     "robust_log_likelihood",
     "JointFilter",
     "RigidFilter",
@@ -80,8 +85,11 @@ class FilterSettings:
         init_sigmas: a joint filter starts once its motion exceeds this many noise sigmas.
         min_init_travel: ... and at least this translation (m).
         min_init_angle: ... and (revolute, 6-DoF) this rotation (rad).
-        outlier_prob: weight of the wide (outlier) component of the likelihood.
-        outlier_scale: std ratio of the wide component to the predictive density.
+        outlier_prob: weight of the shared outlier density in the likelihood.
+        outlier_rot: full width (rad) per rotation axis of the uniform outlier density.
+        outlier_pos: full width (m) per translation axis of the uniform outlier density.
+        flip_prob: weight of a pose whose orientation alone is an outlier (its position is
+            then used alone).
         reinit_rejections: consecutive outliers after which a joint filter is re-initialised.
         jump_prob: weight of the jump component of the likelihood (a sudden change of the joint
             value, or of the free motion's pose, between sparse or jerky samples).
@@ -101,7 +109,9 @@ class FilterSettings:
     min_init_travel: float = 0.01
     min_init_angle: float = 0.05
     outlier_prob: float = 0.03
-    outlier_scale: float = 10.0
+    outlier_rot: float = 0.52
+    outlier_pos: float = 0.1
+    flip_prob: float = 0.03
     reinit_rejections: int = 6
     curvature_sigmas: float = 2.0
     jump_prob: float = 0.02
@@ -141,36 +151,58 @@ def _log_gauss(y: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
     return -0.5 * (maha + logdet + y.shape[0] * _LOG_2PI), maha, logdet
 
 
+def outlier_log_density(d: int, outlier_rot: float, outlier_pos: float) -> float:
+    """Log density of the shared outlier model for a residual of dimension d (6 or 3).
+
+    Uniform over ``outlier_rot`` rad per rotation axis and ``outlier_pos`` m per translation
+    axis (the last three components of a pose residual, all three of a position residual): it
+    does not depend on any model's prediction, so a gross measurement costs every model alike.
+    """
+    n_rot = d - 3
+    return -float(n_rot * np.log(outlier_rot) + 3 * np.log(outlier_pos))
+
+
 def robust_log_likelihood(
     y: np.ndarray,
     S: np.ndarray,
     outlier_prob: float,
-    outlier_scale: float,
+    log_outlier_density: float,
     S_jump: np.ndarray | None = None,
     jump_prob: float = 0.0,
+    flip_prob: float = 0.0,
 ) -> tuple[float, str]:
     """Log density of an innovation under the heavy-tailed predictive density.
 
     A mixture of the predictive Gaussian ``N(0, S)``, a jump along the model's own degrees of
-    freedom ``N(0, S_jump)`` (sparse or jerky samples; weight ``jump_prob``) and a wide outlier
-    component ``N(0, outlier_scale^2 S)`` (weight ``outlier_prob``).
+    freedom ``N(0, S_jump)`` (sparse or jerky samples; weight ``jump_prob``) and the shared
+    outlier density (weight ``outlier_prob``, see ``outlier_log_density``).
 
     Args:
         y: innovation (d,); S: its covariance (d, d).
-        outlier_prob, outlier_scale: the outlier component.
+        outlier_prob: weight of the outlier density; log_outlier_density: its log value.
         S_jump: covariance (d, d) of the jump component, or None for none.
         jump_prob: its weight.
+        flip_prob: weight of a pose (d = 6) whose orientation alone is an outlier.
 
     Returns:
-        (log likelihood, the most responsible component: "inlier", "jump" or "outlier").
+        (log likelihood, the most responsible component: "inlier", "jump", "outlier" or, for
+        a pose (d = 6), "rotation_outlier": the orientation is an outlier, the position not).
     """
-    d = y.shape[0]
-    k2 = outlier_scale**2
-    l_in, maha, logdet = _log_gauss(y, S)
-    # The outlier component is S scaled: its density follows from the inlier one's terms.
-    l_out = -0.5 * (maha / k2 + logdet + d * np.log(k2) + d * _LOG_2PI)
-    parts = {"outlier": np.log(outlier_prob) + l_out}
+    l_in = _log_gauss(y, S)[0]
+    parts = {"outlier": np.log(outlier_prob) + log_outlier_density}
     w_in = 1.0 - outlier_prob
+    if y.shape[0] == 6 and flip_prob > 0:
+        # An orientation alone gone wrong (a marker read from its wrong side) with the position
+        # right: the rotation from the outlier density, the position from the model.
+        l_rot_out = log_outlier_density - outlier_log_density(3, 1.0, 1.0)
+        l_pos = _log_gauss(y[3:], S[3:, 3:])[0]
+        if S_jump is not None and jump_prob > 0:
+            l_pos = np.logaddexp(
+                np.log(1.0 - jump_prob) + l_pos,
+                np.log(jump_prob) + _log_gauss(y[3:], S_jump[3:, 3:])[0],
+            )
+        parts["rotation_outlier"] = np.log(flip_prob) + l_rot_out + l_pos
+        w_in -= flip_prob
     if S_jump is not None and jump_prob > 0:
         parts["jump"] = np.log(jump_prob) + _log_gauss(y, S_jump)[0]
         w_in -= jump_prob
@@ -218,6 +250,8 @@ class JointFilter:
         initialized: False until the first significant motion (joint filters only); an
             uninitialised joint filter is the rigid model and ``correct`` returns None.
         n_rejected: consecutive measurements rejected as outliers.
+        rejected: per measurement seen, whether the gate rejected it as an outlier (the batch
+            refinement leaves those out, so that both judge a measurement alike).
         n_restarts: restarts after runs of rejected measurements.
         value_range: [min, max] of the joint value since the filter's geometry was last fitted
             (model selection weighs ``evidence_range``, the same until a restart from recent
@@ -251,6 +285,7 @@ class JointFilter:
         self.tracked_range: list[float] | None = None
         self.ekf: ExtendedKalmanFilter | None = None
         self.value_range = [0.0, 0.0]
+        self.rejected: list[bool] = []
 
     @property
     def x_ref(self) -> np.ndarray:
@@ -300,6 +335,7 @@ class JointFilter:
             rigid model, whose likelihood the caller uses).
         """
         if not self.initialized:
+            self.rejected.append(False)
             self._try_initialize(m, history)
             self._after_start()
             return None
@@ -312,17 +348,24 @@ class JointFilter:
             y,
             S,
             self.settings.outlier_prob,
-            self.settings.outlier_scale,
+            outlier_log_density(
+                y.shape[0], self.settings.outlier_rot, self.settings.outlier_pos
+            ),
             S_jump,
             self.settings.jump_prob,
+            self.settings.flip_prob,
         )
+        self.rejected.append(component == "outlier")
         if component != "outlier":
             if component == "jump":
                 assert J is not None
                 self.ekf.P = self.ekf.P + J
             self.n_rejected = 0
+            R = m.R
+            if component == "rotation_outlier":
+                y, H, R = y[3:], H[3:], m.R[3:, 3:]
             zeros = np.zeros_like(y)
-            self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=m.R)
+            self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=R)
             self._fold()
         else:
             self.n_rejected += 1
@@ -704,7 +747,7 @@ class RevoluteFilter(JointFilter):
         x[:4] = 0.0
 
     def _after_correct(self, m: Measurement, history: list[Measurement]) -> None:
-        if not self.pose and min(self._travel(h) for h in history[-2:]) > 2.0 * self._fit_travel:
+        if not self.pose and min(self._travel(h) for h in history[-2:]) > 1.25 * self._fit_travel:
             self._initialize_from_positions(m, history)
 
     def _jump_covariance(self) -> np.ndarray | None:

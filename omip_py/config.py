@@ -354,9 +354,18 @@ class JointsConfig:
     occam_nats: float = 0.05
     """Occam penalty per static joint parameter per frame (nats); prismatic has 2, revolute 4."""
     outlier_prob: float = 0.03
-    """Weight of the wide component of the heavy-tailed likelihood (expected outlier rate)."""
-    outlier_scale: float = 10.0
-    """Std ratio of the wide (outlier) component to the predictive density."""
+    """Weight of the outlier density in every model's likelihood (expected outlier rate)."""
+    outlier_rot_deg: float = 30.0
+    """Full width (deg) per rotation axis of the outlier density: one uniform density shared by
+    all four models, so that a gross pose costs each of them the same. About the size of a gross
+    error of a tracker (10-30 deg)."""
+    outlier_pos_m: float = 0.1
+    """Full width (m) per translation axis of the shared outlier density (gross errors of a few
+    to 20 cm)."""
+    flip_prob: float = 0.03
+    """Weight, in a pose's likelihood, of an orientation alone gone wrong (a marker read from its
+    wrong side for a frame): the rotation then comes from the shared outlier density and the
+    position alone from the model, which it updates (0 turns this off)."""
     acc_lin_m_s2: float = 1.0
     """Random linear acceleration (spectral density sqrt, m/s^1.5) of joint values and of the free
     motion: the same for both, so a joint with fewer free directions predicts better."""
