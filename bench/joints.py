@@ -6,12 +6,19 @@ Tables:
      with the right type once the motion is significant (5 cm or 10 deg), the axis direction
      error and the axis-point error (revolute) of the online and the refined estimate, and the
      microseconds per pose of the four filters of the pair;
-  2. the real logs of data/articulation_logs (types, radius, swept angle, line residual);
-  3. the cost of one frame for 10 bodies (45 pairs).
+  2. the logged-track suite (``track_suite``: 3-DoF and 6-DoF, 20-400 samples, 1-10 mm and
+     0.5-3 deg of noise, 0-5 % outliers, orientation flips, stops, reversals, irregular
+     sampling, rigid and free controls): final types right per kind, per DoF and per outlier
+     rate;
+  3. the real logs of data/articulation_logs (types, radius, swept angle, line residual), and
+     leave-one-category-out: for each category (drawer, left_door, right_door, dishwasher,
+     door.txt, drawer.txt) the candidate setting that does best on the other categories is
+     tested on it;
+  4. the cost of one frame for 10 bodies (45 pairs).
 
 Run::
 
-    OPENBLAS_NUM_THREADS=1 python bench/joints.py [--seeds 2] [--no-logs]
+    OPENBLAS_NUM_THREADS=1 python bench/joints.py [--seeds 2] [--suite 320] [--no-logs]
 """
 
 from __future__ import annotations
@@ -33,8 +40,10 @@ from omip_py.models.joint_tracks import (  # noqa: E402
     axis_error_deg,
     generate_track,
     line_distance,
+    logged_track,
     poses_to_track,
     significant_frame,
+    track_suite,
 )
 
 KINDS = ("prismatic", "revolute_vertical", "revolute_horizontal", "rigid", "free")
@@ -77,6 +86,81 @@ def _track_row(kind: str, noise: tuple[float, float, float], seeds: int) -> str:
             f"{m(ax_ref):>11s} {m(pt_on):>11s} {m(pt_ref):>11s} {np.mean(us):7.0f}")
 
 
+def suite_results(count: int, config: JointsConfig | None = None) -> list[tuple]:
+    """(spec, estimated type) of every track of ``track_suite(count)``."""
+    out = []
+    for spec in track_suite(count):
+        g = logged_track(spec)
+        stamps = None if spec.irregular else g.stamps
+        est = estimate_track(poses_to_track(g.poses, spec.positions_only), stamps, config,
+                             refine=False)
+        out.append((spec, est.online.type))
+    return out
+
+
+def _share(rows: list[tuple]) -> str:
+    ok = sum(t == s.joint_type for s, t in rows)
+    return f"{ok}/{len(rows)} ({100 * ok / max(len(rows), 1):.1f}%)"
+
+
+def print_suite(results: list[tuple]) -> None:
+    """Tables of the suite: per kind and DoF, per outlier rate and DoF, and the wrong tracks."""
+    print(f"{'kind':12s} {'3-DoF':>16s} {'6-DoF':>16s} {'all':>16s}")
+    for kind in ("prismatic", "revolute", "rigid", "free", None):
+        rows = [r for r in results if kind is None or r[0].kind == kind]
+        print(f"{kind or 'all':12s} "
+              f"{_share([r for r in rows if r[0].positions_only]):>16s} "
+              f"{_share([r for r in rows if not r[0].positions_only]):>16s} {_share(rows):>16s}")
+    print(f"\n{'outliers':12s} {'3-DoF':>16s} {'6-DoF':>16s}")
+    for rate in sorted({r[0].outlier_rate for r in results}):
+        rows = [r for r in results if r[0].outlier_rate == rate]
+        print(f"{100 * rate:10.0f} % "
+              f"{_share([r for r in rows if r[0].positions_only]):>16s} "
+              f"{_share([r for r in rows if not r[0].positions_only]):>16s}")
+    flips = [r for r in results if r[0].flip_rate > 0]
+    print(f"6-DoF with orientation flips: {_share(flips)}")
+    for spec, t in results:
+        if t != spec.joint_type:
+            print(f"  wrong: {spec.label} -> {t}")
+
+
+# Candidate settings for leave-one-category-out (each a JointsConfig override).
+LOCO_CANDIDATES = {
+    "default": {},
+    "no flips": {"flip_prob": 0.0},
+    "wide outliers": {"outlier_rot_deg": 60.0, "outlier_pos_m": 0.3},
+}
+
+
+def _category(name: str) -> str:
+    return name.split("/")[0] if "/" in name else name
+
+
+def print_leave_one_category_out() -> None:
+    """Each category judged with the candidate setting that does best on the other ones."""
+    logs = list_logs()
+    right: dict[str, dict[str, bool]] = {}
+    for label, override in LOCO_CANDIDATES.items():
+        cfg = JointsConfig(**override)
+        right[label] = {}
+        for path in logs:
+            r = evaluate_log(path, refine=False, config=cfg)
+            right[label][r.name] = r.online == r.expected
+    names = list(right["default"])
+    cats = sorted({_category(n) for n in names})
+    print(f"{'held out':12s} {'chosen':>14s} {'right':>7s}   per candidate (all logs): " +
+          ", ".join(f"{k} {sum(v.values())}/{len(v)}" for k, v in right.items()))
+    total = 0
+    for cat in cats:
+        def score(label: str, cat: str = cat) -> int:
+            return sum(ok for n, ok in right[label].items() if _category(n) != cat)
+        chosen = max(LOCO_CANDIDATES, key=score)  # dict order: ties keep the default
+        held = [ok for n, ok in right[chosen].items() if _category(n) == cat]
+        total += sum(held)
+        print(f"{cat:12s} {chosen:>14s} {sum(held):3d}/{len(held):<3d}")
+    print(f"leave-one-category-out: {total}/{len(names)} right")
+
+
 def _ten_bodies(frames: int = 40) -> tuple[float, float]:
     """(ms per frame, us per pair per frame) of the level with 10 bodies (45 pairs) moving."""
     rng = np.random.default_rng(0)
@@ -108,6 +192,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=2, help="generated tracks per cell")
     parser.add_argument("--no-logs", action="store_true", help="skip the real logs")
+    parser.add_argument("--suite", type=int, default=320,
+                        help="tracks of the logged-track suite (0 skips it)")
     args = parser.parse_args()
     print("Generated 6-DoF tracks, 100 poses; errors mean/max over seeds; "
           "axis deg, point mm (revolute); us per pose for the pair's four filters")
@@ -116,10 +202,15 @@ def main() -> None:
     for kind in KINDS:
         for noise in NOISE:
             print(_track_row(kind, noise, args.seeds), flush=True)
+    if args.suite:
+        print(f"\nLogged-track suite, {args.suite} tracks (final type of each track)")
+        print_suite(suite_results(args.suite))
     if not args.no_logs:
         print("\nReal articulation logs (refined estimates; right@ = frame from which the type "
               "stays right; ax-fit = axis vs fitted line/circle normal, deg)")
         print(format_logs([evaluate_log(p, refine=True) for p in list_logs()]), flush=True)
+        print("\nLeave-one-category-out on the real logs")
+        print_leave_one_category_out()
     ms, us = _ten_bodies()
     print(f"\n10 bodies (45 pairs): {ms:.1f} ms per frame, {us:.0f} us per pair per frame")
 

@@ -80,7 +80,7 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         min_init_angle=np.deg2rad(config.min_init_angle_deg),
         outlier_prob=config.outlier_prob,
         outlier_rot=np.deg2rad(config.outlier_rot_deg),
-        outlier_pos=config.outlier_pos_m,
+        outlier_pos=config.outlier_pos_m if kind == "pose" else config.outlier_pos_only_m,
         flip_prob=config.flip_prob,
         reinit_rejections=config.reinit_rejections,
         curvature_sigmas=config.curvature_sigmas,

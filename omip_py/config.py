@@ -355,13 +355,15 @@ class JointsConfig:
     """Occam penalty per static joint parameter per frame (nats); prismatic has 2, revolute 4."""
     outlier_prob: float = 0.03
     """Weight of the outlier density in every model's likelihood (expected outlier rate)."""
-    outlier_rot_deg: float = 30.0
+    outlier_rot_deg: float = 45.0
     """Full width (deg) per rotation axis of the outlier density: one uniform density shared by
-    all four models, so that a gross pose costs each of them the same. About the size of a gross
-    error of a tracker (10-30 deg)."""
-    outlier_pos_m: float = 0.1
-    """Full width (m) per translation axis of the shared outlier density (gross errors of a few
-    to 20 cm)."""
+    all four models, so that a gross pose costs each of them the same."""
+    outlier_pos_m: float = 0.3
+    """Full width (m) per translation axis of the shared outlier density (relative poses)."""
+    outlier_pos_only_m: float = 0.1
+    """``outlier_pos_m`` with positions only (3-DoF): a narrower box, because a position alone
+    carries no rotation evidence and a wide outlier density then makes every early misfit of
+    a circle arc cost so much that the free motion wins the arc."""
     flip_prob: float = 0.03
     """Weight, in a pose's likelihood, of an orientation alone gone wrong (a marker read from its
     wrong side for a frame): the rotation then comes from the shared outlier density and the

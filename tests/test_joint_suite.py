@@ -1,0 +1,71 @@
+"""Level 3 on tracks as real loggers record them: shared outliers, orientation flips, the suite."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omip_py.levels.joints import estimate_track
+from omip_py.models.joint_filters import outlier_log_density, robust_log_likelihood
+from omip_py.models.joint_tracks import (
+    LoggedTrackSpec,
+    axis_error_deg,
+    logged_track,
+    poses_to_track,
+    track_suite,
+)
+
+
+def test_a_gross_pose_costs_a_tight_and_a_wide_model_alike():
+    # A joint predicts tightly, the free motion widely: under one shared outlier density, a
+    # pose 20 deg and 15 cm off costs both the same, and neither takes it as an inlier.
+    y = np.array([0.2, -0.25, 0.1, 0.1, -0.08, 0.07])
+    tight = np.diag([np.deg2rad(1.0) ** 2] * 3 + [0.004**2] * 3)
+    wide = np.diag([np.deg2rad(4.0) ** 2] * 3 + [0.02**2] * 3)
+    log_out = outlier_log_density(6, np.deg2rad(30.0), 0.1)
+    ll_tight, c_tight = robust_log_likelihood(y, tight, 0.03, log_out)
+    ll_wide, c_wide = robust_log_likelihood(y, wide, 0.03, log_out)
+    assert c_tight == c_wide == "outlier"
+    assert ll_tight == pytest.approx(ll_wide, abs=0.05)
+    # An inlier still favours the model that predicted it tightly.
+    small = np.full(6, 1e-3)
+    assert robust_log_likelihood(small, tight, 0.03, log_out)[0] > (
+        robust_log_likelihood(small, wide, 0.03, log_out)[0] + 5.0
+    )
+
+
+def test_an_orientation_flip_keeps_its_position():
+    y = np.array([np.pi, 0.0, 0.0, 0.001, -0.002, 0.001])
+    S = np.diag([np.deg2rad(1.0) ** 2] * 3 + [0.004**2] * 3)
+    log_out = outlier_log_density(6, np.deg2rad(30.0), 0.1)
+    _, component = robust_log_likelihood(y, S, 0.03, log_out, flip_prob=0.03)
+    assert component == "rotation_outlier"
+
+
+@pytest.mark.parametrize("kind", ["prismatic", "revolute"])
+def test_six_dof_track_with_flips_and_outliers_keeps_type_and_axis(kind):
+    spec = LoggedTrackSpec(
+        kind=kind, positions_only=False, n=150, extent=0.3 if kind == "prismatic" else 1.2,
+        radius=0.4, horizontal=False, rot_noise_deg=1.0, pos_noise_m=0.004,
+        outlier_rate=0.03, flip_rate=0.03, stops=1, reversal=True, irregular=False, seed=11,
+    )
+    g = logged_track(spec)
+    est = estimate_track(poses_to_track(g.poses), g.stamps)
+    assert est.online.type == kind
+    assert est.refined is not None and axis_error_deg(est.refined.axis, g.axis) < 1.0
+
+
+def test_generated_suite_subset_types_right():
+    # The first 40 tracks of the suite (balanced: ten of each kind, half 3-DoF); the full
+    # suite runs in bench/joints.py. A guard against regressions: at least 90 % right overall
+    # and on the 3-DoF tracks.
+    rows = []
+    for spec in track_suite(40):
+        g = logged_track(spec)
+        stamps = None if spec.irregular else g.stamps
+        est = estimate_track(poses_to_track(g.poses, spec.positions_only), stamps, refine=False)
+        rows.append((spec, est.online.type == spec.joint_type))
+    wrong = [s.label for s, ok in rows if not ok]
+    three = [ok for s, ok in rows if s.positions_only]
+    assert len(wrong) <= 4, f"wrong: {wrong}"
+    assert np.mean(three) >= 0.9, f"wrong: {wrong}"
