@@ -80,7 +80,7 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         min_init_angle=np.deg2rad(config.min_init_angle_deg),
         outlier_prob=config.outlier_prob,
         outlier_rot=np.deg2rad(config.outlier_rot_deg),
-        outlier_pos=config.outlier_pos_m if kind == "pose" else config.outlier_pos_only_m,
+        outlier_pos=config.outlier_pos_m,
         flip_prob=config.flip_prob,
         reinit_rejections=config.reinit_rejections,
         curvature_sigmas=config.curvature_sigmas,
@@ -266,6 +266,14 @@ class JointLevel:
                 else:
                     start = max(v for n, v in scores.items() if n != name)
                 scores[name] = max(scores[name], start)
+        if self.kind == "position" and not self._eligible(pair, "revolute", m):
+            # With positions only, a circle's centre is not identifiable before its arc sweeps
+            # ``min_arc_deg``: until then the revolute filter cannot be tested against the data
+            # (its early circle mispredicts), so it is held level with the best other model, as
+            # a newly started joint is, and must then win by predicting better.
+            for scores in (pair.scores, pair.history_scores):
+                best = max(v for n, v in scores.items() if n != "revolute")
+                scores["revolute"] = max(scores["revolute"], best)
         for scores in (pair.scores, pair.history_scores):
             top = max(scores.values())
             for name in scores:

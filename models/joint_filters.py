@@ -109,8 +109,8 @@ class FilterSettings:
     min_init_travel: float = 0.01
     min_init_angle: float = 0.05
     outlier_prob: float = 0.03
-    outlier_rot: float = 0.52
-    outlier_pos: float = 0.1
+    outlier_rot: float = 0.785
+    outlier_pos: float = 0.3
     flip_prob: float = 0.03
     reinit_rejections: int = 6
     curvature_sigmas: float = 2.0

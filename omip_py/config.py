@@ -360,10 +360,6 @@ class JointsConfig:
     all four models, so that a gross pose costs each of them the same."""
     outlier_pos_m: float = 0.3
     """Full width (m) per translation axis of the shared outlier density (relative poses)."""
-    outlier_pos_only_m: float = 0.1
-    """``outlier_pos_m`` with positions only (3-DoF): a narrower box, because a position alone
-    carries no rotation evidence and a wide outlier density then makes every early misfit of
-    a circle arc cost so much that the free motion wins the arc."""
     flip_prob: float = 0.03
     """Weight, in a pose's likelihood, of an orientation alone gone wrong (a marker read from its
     wrong side for a frame): the rotation then comes from the shared outlier density and the
