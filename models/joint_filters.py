@@ -607,8 +607,8 @@ class RevoluteFilter(JointFilter):
     the axis nearest the child's reference position.
 
     With positions only (3-DoF), the filter is (re-)initialised by a circle fit of the positions
-    so far, again whenever the travel has doubled since the last fit: an early arc is too short
-    for a linearised filter to find its centre.
+    so far, again whenever the travel has grown by a quarter since the last fit: an early arc
+    is too short for a linearised filter to find its centre.
     """
 
     geometry = REVOLUTE
