@@ -79,7 +79,9 @@ def settings_from_config(config: JointsConfig, kind: str) -> FilterSettings:
         min_init_travel=config.min_init_travel_m,
         min_init_angle=np.deg2rad(config.min_init_angle_deg),
         outlier_prob=config.outlier_prob,
-        outlier_scale=config.outlier_scale,
+        outlier_rot=np.deg2rad(config.outlier_rot_deg),
+        outlier_pos=config.outlier_pos_m,
+        flip_prob=config.flip_prob,
         reinit_rejections=config.reinit_rejections,
         curvature_sigmas=config.curvature_sigmas,
         jump_prob=config.jump_prob,
@@ -264,6 +266,14 @@ class JointLevel:
                 else:
                     start = max(v for n, v in scores.items() if n != name)
                 scores[name] = max(scores[name], start)
+        if self.kind == "position" and not self._eligible(pair, "revolute", m):
+            # With positions only, a circle's centre is not identifiable before its arc sweeps
+            # ``min_arc_deg``: until then the revolute filter cannot be tested against the data
+            # (its early circle mispredicts), so it is held level with the best other model, as
+            # a newly started joint is, and must then win by predicting better.
+            for scores in (pair.scores, pair.history_scores):
+                best = max(v for n, v in scores.items() if n != "revolute")
+                scores["revolute"] = max(scores["revolute"], best)
         for scores in (pair.scores, pair.history_scores):
             top = max(scores.values())
             for name in scores:
@@ -501,15 +511,19 @@ class JointLevel:
                 meas = np.array([m.x for m in pair.history])
                 covs = np.array([m.R for m in pair.history])
                 ref = pair.T_ref[:3, 3]
+            # The measurements the online gate rejected are outliers for the refinement too.
+            keep = ~np.array(f.rejected[-len(meas):], dtype=bool)
+            if keep.sum() < max(3, len(meas) // 2):
+                keep[:] = True
             res = refine_joint(
                 js.type,
-                meas,
-                covs,
+                meas[keep],
+                covs[keep],
                 ref,
                 ref_cov=pair.cov_ref if self.kind == "pose" else _position_cov(pair),
                 axis0=f.axis,  # type: ignore[attr-defined]
                 point0=getattr(f, "point", np.zeros(3)),
-                values0=values0,
+                values0=values0[keep],
                 huber_k=self.config.refine_huber_k,
                 max_iterations=self.config.refine_max_iterations,
             )
