@@ -25,7 +25,14 @@ from omip_py.models import se3
 __all__ = ["JointReport", "SceneReport", "evaluate_scene", "evaluate_run", "format_reports"]
 
 LATENCY_AXIS_DEG = 5.0
-"""A joint counts as found (for the latency) once its type is right and its axis within this."""
+"""A joint counts as found (for the latency) once its type is right and its online axis within
+this."""
+BAR_AXIS_DEG = 2.0
+"""The acceptance bar: axis direction error of the refined and of the online estimate."""
+BAR_AXIS_POS_MM = 10.0
+"""The acceptance bar: revolute axis position error (refined)."""
+BAR_LATENCY_FRAMES = 40
+"""The acceptance bar: frames from the motion's onset until the joint stays right."""
 
 
 @dataclass
@@ -61,18 +68,27 @@ class SceneReport:
     per_level_ms: dict[str, float]
     lost_tracks: int = 0
     warnings: list[str] = field(default_factory=list)
+    camera_source: str = "estimated"
+    """Where the run's camera motion came from: 'estimated', 'tf' or 'declared static'."""
+    seed: int = 0
 
     @property
     def passed(self) -> bool:
-        """The acceptance bar of the scene."""
+        """The acceptance bar of the scene: every true joint found (right type, in the tree),
+        refined and online axis within ``BAR_AXIS_DEG``, revolute axis position within
+        ``BAR_AXIS_POS_MM``, latency within ``BAR_LATENCY_FRAMES``; no spurious body or tree
+        joint; no moving body in a scene where nothing moves."""
         ok = self.spurious == 0
         for j in self.joints:
             ok &= j.found
+            ok &= j.latency_frames is not None and j.latency_frames <= BAR_LATENCY_FRAMES
             if j.true_type in ("prismatic", "revolute"):
-                ok &= j.axis_err_deg is not None and j.axis_err_deg <= 2.0
+                ok &= j.axis_err_deg is not None and j.axis_err_deg <= BAR_AXIS_DEG
+                ok &= (j.axis_err_online_deg is not None
+                       and j.axis_err_online_deg <= BAR_AXIS_DEG)
             if j.true_type == "revolute":
-                ok &= j.axis_pos_err_mm is not None and j.axis_pos_err_mm <= 10.0
-        if self.scene == "static":
+                ok &= j.axis_pos_err_mm is not None and j.axis_pos_err_mm <= BAR_AXIS_POS_MM
+        if not self.joints:
             ok &= self.moving_bodies == 0
         return bool(ok)
 
@@ -120,13 +136,20 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
         if m.n_labelled * m.fraction > best.get(m.part, 0):
             best[m.part] = m.n_labelled * m.fraction
             part_body[m.part] = body
-    spurious = 0
+    # Spurious: a tree joint whose child is not mostly on a moving part, and every body beyond
+    # the one that covers a part best (a part split into two bodies; a body on the static scene).
+    spurious_bodies = set()
     for j in result.joints:
         if not j.in_tree:
             continue
         m = matches.get(j.child)
         if m is None or m.part not in moving_parts or m.fraction < 0.5:
-            spurious += 1
+            spurious_bodies.add(j.child)
+    alive = {b.id for b in result.bodies if not b.static}
+    for body, m in matches.items():
+        if body in alive and m.part >= 0 and m.fraction >= 0.5 and part_body.get(m.part) != body:
+            spurious_bodies.add(body)
+    spurious = len(spurious_bodies)
 
     online = {(j.parent, j.child): j for j in result.online_joints}
     reports = []
@@ -171,11 +194,13 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
 
 
 def _f_measure(feature_body, feature_label, scores) -> float | None:
-    ids = [f for f in feature_label if f in feature_body and feature_label[f] >= 0]
+    """Mean F-measure over the parts, counted over every feature on a part: a free feature
+    (assigned to no body) is a miss of its part."""
+    ids = [f for f in feature_label if feature_label[f] >= 0]
     if not ids:
         return None
     true = np.array([feature_label[f] for f in ids])
-    pred = np.array([feature_body[f] for f in ids])
+    pred = np.array([feature_body.get(f, -1) for f in ids])
     return float(scores(true, pred)["mean_f_measure"])
 
 
@@ -198,26 +223,43 @@ def _latency(estimates, pb, cb, jt, truth) -> int | None:
     return None if first_ok is None else max(0, first_ok - jt.onset)
 
 
+def camera_source(config: Config, tf: bool) -> str:
+    """How a run gets its camera motion: 'declared static', 'tf' or 'estimated'."""
+    if config.pipeline.static_camera:
+        return "declared static"
+    return "tf" if tf and config.pipeline.use_tf else "estimated"
+
+
 def evaluate_scene(
     scene: str,
     options=None,
     config: Config | None = None,
     *,
     recording: str | Path | None = None,
+    tf: bool = False,
 ) -> SceneReport:
     """Run the pipeline on a synthetic scene and measure it against its ground truth.
 
     Args:
-        scene: a name of ``omip_py.synth.list_scenes()``.
+        scene: a name of ``omip_py.synth.list_scenes()`` (or a scene family, see
+            ``omip_py.synth.scenes.get_scene``).
         options: ``SynthOptions`` of the rendering (ignored with ``recording``).
         config: the pipeline configuration.
         recording: read this rendered recording (with its ``.truth``) instead of rendering in
             memory; frames/s then include decoding.
+        tf: hand the true camera poses to the pipeline (in memory: the frames carry them; a
+            recording carries them only if it was written with them). Without, the camera is
+            estimated, as on a recording from a real camera.
+
+    Returns:
+        The SceneReport; its frames/s include ``finish()`` (the batch refinement).
     """
     from omip_py.pipeline import Tracker
     from omip_py.synth import SynthOptions, load_truth, read_labels, render_scene, scene_truth
 
     config = config or Config()
+    if recording is not None and not tf:
+        config = with_pipeline(config, use_tf=False)
     tracker = Tracker(config)
     estimates = []
     t0 = time.perf_counter()
@@ -233,20 +275,23 @@ def evaluate_scene(
         options = options or SynthOptions()
         truth = scene_truth(scene, options)
         labels = None
-        for frame, ft in render_scene(scene, options):
+        for frame, ft in render_scene(scene, options, tf=tf):
             estimates.append(tracker.step(frame))
             labels = ft.labels
+    result = tracker.finish(wall_s=time.perf_counter() - t0, input_path=str(recording or scene))
     wall = time.perf_counter() - t0
-    result = tracker.finish(wall_s=wall, input_path=str(recording or scene))
-    return evaluate_run(truth, estimates, result, labels, len(estimates) / wall)
+    report = evaluate_run(truth, estimates, result, labels, len(estimates) / wall)
+    report.camera_source = camera_source(config, tf)
+    report.seed = truth.options.seed
+    return report
 
 
 def format_reports(reports: list[SceneReport]) -> str:
     """One table per scene, as ``omip-py bench`` prints them."""
     out = []
     for r in reports:
-        out.append(f"\n== {r.scene} (camera {r.camera}, {r.frames} frames)  "
-                   f"{'PASS' if r.passed else 'FAIL'}")
+        out.append(f"\n== {r.scene} seed {r.seed} (camera {r.camera}, {r.camera_source}, "
+                   f"{r.frames} frames)  {'PASS' if r.passed else 'FAIL'}")
         out.append(f"   moving bodies {r.moving_bodies}, spurious tree joints {r.spurious}, "
                    f"segmentation F {_num(r.f_measure, 3)}, {r.fps:.1f} frames/s, per level ms "
                    + ", ".join(f"{k} {v:.1f}" for k, v in r.per_level_ms.items()))

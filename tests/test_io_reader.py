@@ -192,7 +192,7 @@ def test_tum_lists_out_of_order_duplicated_and_cut(tmp_path: Path) -> None:
 def test_tum_ground_truth_is_interpolated(tmp_path: Path) -> None:
     path = tmp_path / "tum"
     frames = tum_frames(6)
-    write_recording(path, iter(frames), "tum")
+    write_recording(path, iter(frames), "tum", tf=True)
     # Keep every other pose: the frames between are interpolated.
     lines = (path / "groundtruth.txt").read_text().splitlines()
     (path / "groundtruth.txt").write_text("\n".join([lines[0], *lines[1::2]]) + "\n")
@@ -205,7 +205,7 @@ def test_tum_ground_truth_is_interpolated(tmp_path: Path) -> None:
 def test_info_prints_topics_and_choice(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                        ) -> None:
     path = tmp_path / "rec"
-    write_recording(path, iter(tum_frames(30)), "mcap", compressed=True)
+    write_recording(path, iter(tum_frames(30)), "mcap", compressed=True, tf=True)
     assert main(["info", str(path), "--json"]) == 0
     desc = json.loads(capsys.readouterr().out)
     assert desc["chosen"] == {"rgb": RGB + "/compressed", "depth": REG + "/compressedDepth",

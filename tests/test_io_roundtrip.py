@@ -61,7 +61,7 @@ def assert_same(written: list[Frame], read: list[Frame], lossless_rgb: bool, dep
 def test_round_trip(tmp_path: Path, fmt: str, compressed: bool) -> None:
     frames = make_frames(12)
     path = target(tmp_path, fmt)
-    write_recording(path, iter(frames), fmt, compressed=compressed, rgb_format="png")
+    write_recording(path, iter(frames), fmt, compressed=compressed, rgb_format="png", tf=True)
     with open_recording(path) as rec:
         read = list(rec.frames())
         assert rec.complete and rec.warnings == []
@@ -69,6 +69,17 @@ def test_round_trip(tmp_path: Path, fmt: str, compressed: bool) -> None:
     depth_tol = 1e-4 + 1e-6 if fmt == "tum" else 5e-4 + 1e-6
     stamp_tol = 1e-6 if fmt == "tum" else 1e-9
     assert_same(frames, read, lossless_rgb=True, depth_tol=depth_tol, stamp_tol=stamp_tol)
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_camera_poses_are_written_only_when_asked(tmp_path: Path, fmt: str) -> None:
+    frames = make_frames(4)
+    assert all(f.T_world_camera is not None for f in frames)
+    path = target(tmp_path, fmt)
+    write_recording(path, iter(frames), fmt)
+    with open_recording(path) as rec:
+        read = list(rec.frames())
+    assert len(read) == 4 and all(f.T_world_camera is None for f in read)
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "mcap", "tum"])
@@ -114,7 +125,7 @@ def test_writer_refuses_existing_target(tmp_path: Path) -> None:
 def test_round_trip_of_compressed_bags(tmp_path: Path, fmt: str, compression: str) -> None:
     frames = make_frames(6)
     path = target(tmp_path, fmt)
-    write_recording(path, iter(frames), fmt, bag_compression=compression)
+    write_recording(path, iter(frames), fmt, bag_compression=compression, tf=True)
     with open_recording(path) as rec:
         read = list(rec.frames())
     assert_same(frames, read, lossless_rgb=True, depth_tol=5e-4 + 1e-6, stamp_tol=1e-9)

@@ -9,7 +9,7 @@ from omip_py.cli import main
 from omip_py.io import open_recording
 from omip_py.synth import SynthOptions, list_scenes, load_truth, read_labels
 from omip_py.synth.render import Renderer
-from omip_py.synth.scenes import get_scene
+from omip_py.synth.scenes import get_scene, scene_families
 
 TINY = ["--frames", "12", "--width", "64", "--height", "48"]
 TINY_OPTIONS = SynthOptions(frames=12, width=64, height=48, fx=52.5, fy=52.5)
@@ -22,7 +22,7 @@ def _out(tmp_path, fmt):
 def test_list_names_every_scene(capsys):
     assert main(["synth", "--list"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
-    assert listed == list_scenes()
+    assert listed == list_scenes() + scene_families()
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "mcap", "sqlite3", "tum"])
@@ -47,10 +47,13 @@ def test_every_scene_renders_in_every_format_and_reads_back(tmp_path, scene, fmt
     assert np.array_equal(read_labels(out, 11), expected[11][1].labels)
 
 
-def test_moving_camera_pose_is_in_the_recording(tmp_path):
-    out = tmp_path / "m.bag"
+def test_moving_camera_pose_is_in_the_recording_only_with_tf(tmp_path):
+    out, bare = tmp_path / "m.bag", tmp_path / "bare.bag"
+    assert main(["synth", "door", "--out", str(bare), "--camera", "moving", *TINY]) == 0
+    with open_recording(bare) as rec:
+        assert all(f.T_world_camera is None for f in rec.frames())
     assert main(["synth", "door", "--out", str(out), "--camera", "moving", "--hand",
-                 "--noise", "none", *TINY]) == 0
+                 "--noise", "none", "--tf", *TINY]) == 0
     truth = load_truth(out)
     with open_recording(out) as rec:
         poses = [f.T_world_camera for f in rec.frames()]

@@ -195,8 +195,9 @@ def test_rendering_is_deterministic():
 
 def test_frames_carry_camera_pose_intrinsics_and_stamps():
     opts = SynthOptions(frames=8, width=64, height=48, fx=52.5, fy=52.5, camera="moving")
-    r = Renderer(get_scene("door"), opts)
+    r = Renderer(get_scene("door"), opts, tf=True)
     frames = [f for f, _ in r]
+    assert all(f.T_world_camera is None for f, _ in Renderer(get_scene("door"), opts))
     motion = scene_motion(get_scene("door"), opts)
     assert [f.index for f in frames] == list(range(8))
     assert np.allclose([f.stamp for f in frames], motion.timeline.stamps)

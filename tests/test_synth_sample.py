@@ -47,8 +47,10 @@ def test_sample_is_made_by_the_documented_command():
     assert args.scene == truth.scene
     assert synth_command._options(args) == truth.options
     fresh = scene_truth(truth.scene, truth.options)
-    assert np.array_equal(fresh.T_c0_part, truth.T_c0_part)
-    assert np.array_equal(fresh.stamps, truth.stamps)
+    # Poses and stamps are computed in floating point (trigonometry, matrix products): equal
+    # to rounding on any machine, not bit for bit.
+    np.testing.assert_allclose(fresh.T_c0_part, truth.T_c0_part, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(fresh.stamps, truth.stamps, rtol=0.0, atol=1e-6)
     # The stored images are those the renderer makes (depth PNG is lossless, colour is JPEG).
     renderer = Renderer(get_scene(truth.scene), truth.options)
     check = {0, 90, truth.n_frames - 1}
@@ -56,8 +58,15 @@ def test_sample_is_made_by_the_documented_command():
         for frame in rec.frames():
             if frame.index in check:
                 expected, ft = renderer.render(frame.index)
-                assert np.allclose(frame.depth, expected.depth, atol=1e-6, equal_nan=True)
+                # Ray casting on another CPU may differ in the last bits of a hit, which can
+                # move a pixel on an outline to the other surface or flip a depth's millimetre
+                # rounding: a few pixels in a thousand, never more than a rounding step off.
+                same_hole = np.isnan(frame.depth) == np.isnan(expected.depth)
+                assert same_hole.mean() > 0.999
+                both = ~np.isnan(frame.depth) & ~np.isnan(expected.depth)
+                diff = np.abs(frame.depth[both] - expected.depth[both])
+                assert (diff > 1e-6).mean() < 0.002 and np.median(diff) < 1e-6
                 assert np.abs(frame.rgb.astype(int) - expected.rgb).mean() < 6
                 if frame.index % 10 == 0 or frame.index == truth.n_frames - 1:
-                    assert np.array_equal(read_labels(BAG, frame.index), ft.labels)
+                    assert (read_labels(BAG, frame.index) == ft.labels).mean() > 0.999
         assert frame.index == truth.n_frames - 1

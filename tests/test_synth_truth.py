@@ -20,7 +20,7 @@ from omip_py.synth.kinematics import scene_motion
 from omip_py.synth.scenes import get_scene
 from omip_py.synth.truth import truth_dir, write_truth
 
-SCENES = ["drawer", "door", "lid", "cabinet", "chain", "free", "static"]
+SCENES = ["drawer", "door", "lid", "cabinet", "chain", "free", "static", "crossing"]
 
 
 def test_every_scene_is_listed():

@@ -25,8 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="recording format (default: ros1 for a .bag path, else required)")
     parser.add_argument("--frames", type=int, default=300, help="number of frames (default 300)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
-    parser.add_argument("--camera", choices=("static", "moving"), default="static",
-                        help="a static camera, or one drifting a few cm and degrees")
+    parser.add_argument("--camera", choices=("static", "moving", "sweep"), default="static",
+                        help="a static camera, one drifting a few cm and degrees (moving), or "
+                        "one moved 15 cm and turned 10 degrees over the recording (sweep)")
     parser.add_argument("--noise", choices=("kinect", "none"), default="kinect",
                         help="structured-light depth and colour noise, or exact images")
     parser.add_argument("--width", type=int, default=640, help="image width (default 640)")
@@ -41,6 +42,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="bags: JPEG colour and compressedDepth PNG topics (much smaller)")
     parser.add_argument("--label-every", type=int, default=10, metavar="N",
                         help="store a label image every N frames, and the last (default 10)")
+    parser.add_argument("--appearance", choices=("classic", "even", "random"), default=None,
+                        help="the surfaces' look: classic (the named scenes' own: moving parts "
+                        "wear a coarser, stronger pattern), even (one pattern for every part), "
+                        "random (per surface a random texture kind, scale and contrast, and "
+                        "random sampling, blur, lighting and exposure drift)")
+    parser.add_argument("--randomise", action="store_true",
+                        help="the same as --appearance random")
+    parser.add_argument("--tf", action="store_true",
+                        help="write the true camera pose on /tf (TUM: groundtruth.txt); without "
+                        "it a recording carries no camera motion and a run estimates it")
     parser.add_argument("--force", action="store_true",
                         help="replace OUT and OUT.truth if they exist")
 
@@ -51,17 +62,20 @@ def run(args: argparse.Namespace) -> int:
     Raises:
         UsageError: a bad option, an unknown scene, or an existing output without --force.
     """
-    from omip_py.synth.scenes import get_scene, list_scenes
+    from omip_py.synth.scenes import RANDOM_KINDS, get_scene, list_scenes, scene_families
 
     if args.list:
         for name in list_scenes():
             print(f"{name:8s}  {get_scene(name).description}")
+        for name in scene_families():
+            print(f"{name:8s}  a family: per --seed, one moving part of a random kind "
+                  f"({', '.join(RANDOM_KINDS)}), size, distance and look")
         return 0
     if not args.scene:
         raise UsageError("name a scene to render (omip-py synth --list shows them)")
     if not args.out:
         raise UsageError("--out PATH is required: the recording to write")
-    scene = get_scene(args.scene)
+    scene = get_scene(args.scene, args.seed)
     out = Path(args.out)
     fmt = args.format or _BY_SUFFIX.get(out.suffix)
     if fmt is None:
@@ -73,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--label-every must be at least 1, got {args.label_every}")
     options = _options(args)
     _make_room(out, args.force)
-    n, seconds = _write(scene, options, out, fmt, args.compressed, args.label_every)
+    n, seconds = _write(scene, options, out, fmt, args.compressed, args.label_every, args.tf)
     print(f"wrote {out} ({fmt}, {n} frames, {args.width}x{args.height}, "
           f"{_size(out) / 1e6:.1f} MB) and its ground truth {out}.truth/ "
           f"in {seconds:.1f} s", file=sys.stderr)
@@ -87,8 +101,17 @@ def _options(args: argparse.Namespace):
     return SynthOptions(
         frames=args.frames, seed=args.seed, width=args.width, height=args.height,
         fx=focal, fy=focal, camera=args.camera, noise=args.noise, hand=args.hand,
-        drop_frames=args.drop_frames,
+        drop_frames=args.drop_frames, appearance=_appearance(args),
     )
+
+
+def _appearance(args: argparse.Namespace) -> str:
+    appearance = getattr(args, "appearance", None)
+    if getattr(args, "randomise", False):
+        if appearance not in (None, "random"):
+            raise UsageError(f"--randomise and --appearance {appearance} contradict each other")
+        return "random"
+    return appearance or "classic"
 
 
 def _make_room(out: Path, force: bool) -> None:
@@ -106,14 +129,14 @@ def _make_room(out: Path, force: bool) -> None:
         raise UsageError(f"the folder {out.parent} of --out does not exist")
 
 
-def _write(scene, options, out: Path, fmt: str, compressed: bool, every: int
+def _write(scene, options, out: Path, fmt: str, compressed: bool, every: int, tf: bool = False
            ) -> tuple[int, float]:
     """Render and write the recording, the label images and truth.json; (frames, seconds)."""
     from omip_py.io import write_recording
     from omip_py.synth.render import Renderer
     from omip_py.synth.truth import truth_dir, write_labels, write_truth
 
-    renderer = Renderer(scene, options)
+    renderer = Renderer(scene, options, tf=tf)
     n = renderer.n_frames
     tdir = truth_dir(out)
     label_frames: list[int] = []
@@ -130,7 +153,7 @@ def _write(scene, options, out: Path, fmt: str, compressed: bool, every: int
             yield frame
 
     try:
-        write_recording(out, frames(), fmt, compressed=compressed)
+        write_recording(out, frames(), fmt, compressed=compressed, tf=tf)
         truth = renderer.truth()
         write_truth(out, replace(truth, label_frames=tuple(label_frames)))
     except BaseException:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 
 from omip_py.estimator import Frame
@@ -26,18 +27,24 @@ def _parent(topic: str) -> str:
     return topic.rsplit("/", 1)[0] if topic.count("/") > 1 else ""
 
 
+def _without_pose(frames: Iterable[Frame]) -> Iterator[Frame]:
+    for frame in frames:
+        yield replace(frame, T_world_camera=None) if frame.T_world_camera is not None else frame
+
+
 def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
                     compressed: bool = False, rgb_topic: str = "/camera/rgb/image_raw",
                     depth_topic: str = "/camera/depth_registered/image_raw",
-                    info_topic: str = "/camera/rgb/camera_info", tf: bool = True,
+                    info_topic: str = "/camera/rgb/camera_info", tf: bool = False,
                     rgb_format: str = "jpeg", bag_compression: str | None = None) -> None:
     """Write frames as a recording, streaming (one frame in memory at a time).
 
     In bags each frame gives a CameraInfo on ``info_topic`` and one beside the depth topic, the
     colour image (``rgb8``, or a CompressedImage on ``<rgb_topic>/compressed``), the depth image
     (``16UC1`` millimetres with NaN as 0, or ``compressedDepth`` PNG on
-    ``<depth_topic>/compressedDepth``), and, when ``tf`` and the frame has ``T_world_camera``,
-    a ``/tf`` transform ``world`` -> ``camera_rgb_optical_frame``. Log time = frame stamp.
+    ``<depth_topic>/compressedDepth``), and, only when ``tf`` is asked for and the frame has
+    ``T_world_camera``, a ``/tf`` transform ``world`` -> ``camera_rgb_optical_frame`` (TUM:
+    ``groundtruth.txt``). Log time = frame stamp.
     TUM folders are described in ``omip_py.io.tum``.
 
     Args:
@@ -46,7 +53,8 @@ def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
         fmt: ``ros1``, ``mcap``, ``sqlite3`` or ``tum``.
         compressed: compressed colour and depth images (see above).
         rgb_topic, depth_topic, info_topic: topic names (bags).
-        tf: write camera poses.
+        tf: write the frames' camera poses (off by default: a recording carries no camera
+            motion unless asked, so that a run on it estimates the camera).
         rgb_format: ``jpeg`` or ``png`` for compressed colour.
         bag_compression: compression of the bag file itself (lossless): ``bz2`` or ``lz4``
             (ros1), ``zstd`` (mcap, sqlite3); None for none.
@@ -61,7 +69,8 @@ def write_recording(path: str | Path, frames: Iterable[Frame], fmt: str, *,
     if fmt == "tum":
         from omip_py.io.tum import write_tum
 
-        write_tum(path, frames, compressed=compressed, rgb_format=rgb_format)
+        write_tum(path, frames if tf else _without_pose(frames), compressed=compressed,
+                  rgb_format=rgb_format)
         return
     if path.exists():
         raise FileExistsError(f"{path} exists already, not overwriting")

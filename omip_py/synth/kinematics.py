@@ -49,6 +49,8 @@ class SceneMotion:
         T_w_hand: (F, 4, 4) pose of the hand's frame in W.
         hand_present: (F,) bool, False where the hand is withdrawn (not in the scene).
         hand_part: (F,) int, the part the hand reaches for (-1 where none).
+        T_w_crossers: (C, F, 4, 4) pose of each crossing arm's frame in W.
+        crossers_present: (C, F) bool, True where a crossing arm is in the scene.
     """
 
     timeline: Timeline
@@ -59,6 +61,8 @@ class SceneMotion:
     T_w_hand: np.ndarray
     hand_present: np.ndarray
     hand_part: np.ndarray
+    T_w_crossers: np.ndarray | None = None
+    crossers_present: np.ndarray | None = None
 
     @property
     def T_c0_ck(self) -> np.ndarray:
@@ -144,6 +148,38 @@ def _camera_drift(t: np.ndarray, seed: int) -> np.ndarray:
     return out
 
 
+def _camera_sweep(u: np.ndarray, seed: int) -> np.ndarray:
+    """A deliberate camera move (F, 4, 4) in the camera frame: 15 cm along a random direction
+    across the view and a 10 degree turn about the vertical, smoothly over the recording, with a
+    small seeded wobble; identity at u = 0."""
+    rng = np.random.default_rng([seed, 12])
+    phi = rng.uniform(0.0, 2 * np.pi)
+    direction = np.array([np.cos(phi), 0.3 * np.sin(phi), 0.2 * rng.uniform(-1, 1)])
+    direction /= np.linalg.norm(direction)
+    s = smoothstep(u)
+    wobble = 0.005 * np.sin(2 * np.pi * (3.0 * u + rng.uniform(0, 1)))
+    out = np.tile(np.eye(4), (len(u), 1, 1))
+    turn = np.sign(rng.uniform(-1, 1)) * 10.0 * np.pi / 180.0
+    # About the camera's y axis (down in the image): a pan; a little tilt about x as well.
+    axis = np.array([0.15, 1.0, 0.0]) / np.linalg.norm([0.15, 1.0, 0.0])
+    out[:, :3, :3] = rotations(axis, turn * s)
+    out[:, :3, 3] = 0.15 * s[:, None] * direction[None] + wobble[:, None] * np.array([0, 1.0, 0])
+    return out
+
+
+def _crossers(scene: SceneSpec, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (C, F, 4, 4) and presence (C, F) of the scene's crossing arms."""
+    C, F = len(scene.crossers), len(u)
+    T = np.tile(np.eye(4), (C, F, 1, 1))
+    present = np.zeros((C, F), dtype=bool)
+    for c, arm in enumerate(scene.crossers):
+        s = smoothstep((u - arm.u0) / max(arm.u1 - arm.u0, 1e-9))
+        T[c, :, :3, 3] = (np.asarray(arm.start)[None]
+                          + s[:, None] * (np.asarray(arm.end) - np.asarray(arm.start))[None])
+        present[c] = (u >= arm.u0) & (u <= arm.u1)
+    return T, present
+
+
 def _joint_motion(joint: JointSpec, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Motion (F, 4, 4) of a joint in its parent's frame, and its values (F,)."""
     F = len(u)
@@ -225,9 +261,13 @@ def scene_motion(scene: SceneSpec, options: SynthOptions) -> SceneMotion:
     T_w_c0 = look_at(np.asarray(scene.eye), np.asarray(scene.target))
     if options.camera == "moving":
         T_w_ck = T_w_c0[None] @ _camera_drift(tl.stamps, options.seed)
+    elif options.camera == "sweep":
+        T_w_ck = T_w_c0[None] @ _camera_sweep(tl.u, options.seed)
     else:
         T_w_ck = np.tile(T_w_c0, (F, 1, 1))
     T_hand, present, which = _hand(scene, tl.u, T_w_part)
     if not options.hand:
         present = np.zeros(F, dtype=bool)
-    return SceneMotion(tl, T_w_c0, T_w_ck, T_w_part, values, T_hand, present, which)
+    T_cross, cross_present = _crossers(scene, tl.u)
+    return SceneMotion(tl, T_w_c0, T_w_ck, T_w_part, values, T_hand, present, which,
+                       T_cross, cross_present)

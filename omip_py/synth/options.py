@@ -7,10 +7,11 @@ from dataclasses import asdict, dataclass
 from omip_py.errors import UsageError
 from omip_py.estimator import CameraIntrinsics
 
-__all__ = ["SynthOptions", "CAMERA_MODES", "NOISE_MODES"]
+__all__ = ["SynthOptions", "CAMERA_MODES", "NOISE_MODES", "APPEARANCES"]
 
-CAMERA_MODES = ("static", "moving")
+CAMERA_MODES = ("static", "moving", "sweep")
 NOISE_MODES = ("kinect", "none")
+APPEARANCES = ("classic", "even", "random")
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,8 @@ class SynthOptions:
         width, height: image size in pixels.
         fx, fy: focal lengths in pixels; the principal point is the image centre
             ((width - 1) / 2, (height - 1) / 2), OpenCV convention.
-        camera: 'static' or 'moving' (a smooth drift of a few cm and degrees).
+        camera: 'static', 'moving' (a smooth drift of a few cm and degrees) or 'sweep' (a
+            deliberate move: 15 cm across the view and a 10 degree turn over the recording).
         noise: 'kinect' (structured-light depth noise, quantisation, holes, colour noise) or 'none'.
         hand: add an occluding hand that reaches for the handle of the part being moved.
         drop_frames: fraction of the 30 Hz slots dropped (a gap in the timestamps), never the first.
@@ -36,6 +38,13 @@ class SynthOptions:
         start_stamp: timestamp of the first frame, seconds.
         max_range_m: depth beyond this is invalid with 'kinect' noise.
         min_range_m: depth nearer than this is invalid with 'kinect' noise.
+        appearance: the surfaces' look. 'classic': the named scenes' look, in which the moving
+            parts wear a coarser, stronger pattern than the room (it favours them); 'even': the
+            same pattern and contrast on every part; 'random': per surface a random texture kind
+            (fine noise, coarse blocks, stripes, near-uniform with marks, wood grain), scale
+            and contrast from one distribution for every part, and per rendering point-sampled
+            or interpolated texels, a random camera blur, lighting and exposure drift. The
+            ``random`` scene family always looks random.
     """
 
     frames: int = 300
@@ -53,6 +62,7 @@ class SynthOptions:
     start_stamp: float = 1_700_000_000.0
     max_range_m: float = 4.5
     min_range_m: float = 0.4
+    appearance: str = "classic"
 
     def __post_init__(self) -> None:
         if self.frames < 2:
@@ -64,6 +74,10 @@ class SynthOptions:
         if self.camera not in CAMERA_MODES:
             raise UsageError(
                 f"camera must be one of {', '.join(CAMERA_MODES)}, got {self.camera!r}"
+            )
+        if self.appearance not in APPEARANCES:
+            raise UsageError(
+                f"appearance must be one of {', '.join(APPEARANCES)}, got {self.appearance!r}"
             )
         if self.noise not in NOISE_MODES:
             raise UsageError(f"noise must be one of {', '.join(NOISE_MODES)}, got {self.noise!r}")

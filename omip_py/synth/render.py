@@ -122,6 +122,112 @@ class _Hits:
         return _Hits(self.z.copy(), self.tri.copy(), self.bary.copy())
 
 
+@dataclass(frozen=True)
+class _Look:
+    """A rendering's look as a whole: texel sampling, camera blur, lighting and exposure drift.
+
+    Attributes:
+        point_sampled: texels point-sampled (nearest) rather than interpolated.
+        optics_sigma_px: standard deviation of the camera's blur (0: none).
+        light_turn_rad: the light's turn about the vertical over the recording.
+        exposure_amp: relative amplitude of the exposure drift.
+        exposure_period_s, exposure_phase: its period and phase.
+    """
+
+    point_sampled: bool
+    optics_sigma_px: float
+    light_turn_rad: float
+    exposure_amp: float
+    exposure_period_s: float
+    exposure_phase: float
+
+    @staticmethod
+    def classic() -> _Look:
+        return _Look(False, OPTICS_SIGMA_PX, 0.0, 0.0, 1.0, 0.0)
+
+    @staticmethod
+    def draw(seed: int) -> _Look:
+        """A random look: half the renderings point-sampled, a blur from none to the classic
+        one, the light turning up to 20 degrees, the exposure drifting up to 8 %."""
+        rng = np.random.default_rng([seed, 14])
+        return _Look(
+            point_sampled=bool(rng.integers(2)),
+            optics_sigma_px=float(rng.choice([0.0, 0.5, OPTICS_SIGMA_PX])),
+            light_turn_rad=float(np.radians(rng.uniform(-20.0, 20.0))),
+            exposure_amp=float(rng.uniform(0.0, 0.08)),
+            exposure_period_s=float(rng.uniform(2.0, 8.0)),
+            exposure_phase=float(rng.uniform(0.0, 2 * np.pi)),
+        )
+
+    def light(self, u: float) -> np.ndarray:
+        """The light's direction (3,) in W at normalised time u."""
+        if self.light_turn_rad == 0.0:
+            return _LIGHT_W
+        a = self.light_turn_rad * u
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ _LIGHT_W
+
+    def exposure(self, t: float) -> float:
+        """The exposure gain t seconds after the first frame (1 at t = 0)."""
+        if self.exposure_amp == 0.0:
+            return 1.0
+        w = 2 * np.pi / self.exposure_period_s
+        return 1.0 + self.exposure_amp * (np.sin(w * t + self.exposure_phase)
+                                          - np.sin(self.exposure_phase))
+
+
+#: Texture kinds of a random look, in the order of the atlas's tiles.
+TEXTURE_KINDS = ("fine noise", "coarse blocks", "stripes", "near-uniform with marks",
+                 "wood grain")
+
+
+def _smooth_noise(rng: np.random.Generator, sigma_texels: float) -> np.ndarray:
+    """Tileable, unit-variance Gaussian-filtered noise (TILE, TILE)."""
+    f = np.fft.fftfreq(TILE)
+    r2 = f[:, None] ** 2 + f[None, :] ** 2
+    spec = np.exp(-2 * (np.pi * sigma_texels) ** 2 * r2) * np.exp(
+        2j * np.pi * rng.random((TILE, TILE)))
+    n = np.real(np.fft.ifft2(spec))
+    return (n - n.mean()) / n.std()
+
+
+@lru_cache(maxsize=2)
+def _texture_atlas(seed: int) -> np.ndarray:
+    """The tiles (len(TEXTURE_KINDS) * TILE, TILE) float32 in [0, 1] of a random look, one per
+    kind of ``TEXTURE_KINDS``, stacked along the rows; every tile is tileable."""
+    rng = np.random.default_rng([seed, 15])
+    tiles = [_texture(seed, 0.01)]
+    # Coarse blocks: rectangles of random grey, 2-8 cm, in rows offset like bricks.
+    cell = int(rng.integers(8, 33))
+    grid = rng.random((TILE // cell + 1, TILE // cell + 1))
+    yy, xx = np.mgrid[0:TILE, 0:TILE]
+    shift = (yy // cell % 2) * (cell // 2)
+    tiles.append(grid[yy // cell, ((xx + shift) // cell) % grid.shape[1]])
+    # Stripes: a square-ish wave along one axis (period 4-16 cm), a little noise on it.
+    period = TILE / int(rng.integers(16, 64))
+    stripes = 0.5 + 0.5 * np.tanh(3.0 * np.sin(2 * np.pi * xx / period))
+    tiles.append(0.85 * stripes + 0.15 * (0.5 + 0.2 * _smooth_noise(rng, 3.0)))
+    # Near-uniform: faint shading and a few small dark marks (dots and short strokes).
+    plain = 0.75 + 0.03 * _smooth_noise(rng, 40.0)
+    for _ in range(int(rng.integers(20, 80))):
+        cy, cx = rng.integers(0, TILE, 2)
+        ry, rx = rng.integers(2, 6), rng.integers(2, 18)
+        ys, xs = np.ogrid[-ry:ry + 1, -rx:rx + 1]
+        blob = (ys / ry) ** 2 + (xs / rx) ** 2 <= 1.0
+        rows, cols = (cy + np.arange(-ry, ry + 1)) % TILE, (cx + np.arange(-rx, rx + 1)) % TILE
+        plain[np.ix_(rows, cols)] = np.where(blob, rng.uniform(0.0, 0.4),
+                                             plain[np.ix_(rows, cols)])
+    tiles.append(plain)
+    # Wood grain: long rings along x, warped by smooth noise, with fine fibres.
+    warp = _smooth_noise(rng, 60.0)
+    rings = np.sin(2 * np.pi * (yy / (TILE / int(rng.integers(20, 60))) + 1.5 * warp))
+    fibres = _smooth_noise(rng, 1.5)
+    wood = 0.5 + 0.35 * np.tanh(1.5 * rings) + 0.08 * fibres
+    tiles.append(wood)
+    atlas = np.concatenate([np.clip(t, 0.0, 1.0) for t in tiles], axis=0)
+    return atlas.astype(np.float32)
+
+
 @lru_cache(maxsize=4)
 def _texture(seed: int, min_wavelength_m: float) -> np.ndarray:
     """A tileable texture (TILE, TILE) float32 in [0, 1]: sharp-edged blobs 1-6 cm across.
@@ -175,43 +281,72 @@ class Renderer:
         scene: the scene.
         options: the rendering options.
         motion: the scene's motion at the frames of ``options`` (computed if None).
+        tf: give each Frame the true camera pose ``T_c0_ck`` as ``T_world_camera`` (the TF of a
+            recording); off by default, so that a run on the frames estimates the camera.
     """
 
-    def __init__(self, scene: SceneSpec, options: SynthOptions, motion: SceneMotion | None = None):
+    def __init__(self, scene: SceneSpec, options: SynthOptions, motion: SceneMotion | None = None,
+                 tf: bool = False):
         import open3d as o3d
 
         self._o3d = o3d
         self.scene = scene
         self.options = options
+        self.tf = tf
         self.motion = motion or scene_motion(scene, options)
         # The finest texture detail spans at least 4 pixels at 1.2 m.
         min_wavelength = max(0.01, 4 * 1.2 / min(options.fx, options.fy))
-        self.texture = _texture(options.seed, min_wavelength)
+        self.appearance = "random" if scene.randomised else options.appearance
+        self.look = _Look.draw(options.seed) if self.appearance == "random" else _Look.classic()
+        if self.appearance == "random":
+            self.texture = _texture_atlas(options.seed)
+        else:
+            self.texture = _texture(options.seed, min_wavelength)
         moving_scale = max(1.0, MOVING_MIN_WAVELENGTH_M / min_wavelength)
         rng = np.random.default_rng([options.seed, 7])
-        verts, tris, tex, owner, tint, contrast, box_of = [], [], [], [], [], [], []
-        boxes = [(i, j, b) for i, p in enumerate(scene.parts) for j, b in enumerate(p.boxes)]
-        boxes += [(OCCLUDER_LABEL, 0, b) for b in scene.hand_boxes]
-        for lab, j, box in boxes:
+        look_rng = np.random.default_rng([options.seed, 13])
+        verts, tris, tex, owner, tint, contrast, box_of, group, row = [], [], [], [], [], [], [], \
+            [], []
+        P = len(scene.parts)
+        boxes = [(i, j, b, i) for i, p in enumerate(scene.parts) for j, b in enumerate(p.boxes)]
+        boxes += [(OCCLUDER_LABEL, 0, b, P) for b in scene.hand_boxes]
+        boxes += [(OCCLUDER_LABEL, 0, b, P + 1 + c)
+                  for c, arm in enumerate(scene.crossers) for b in arm.boxes]
+        for lab, j, box, grp in boxes:
             v, t, uv = _box_faces(box)
             # Each face gets its own random place in the tile, so faces do not look alike.
             offsets = np.repeat(rng.uniform(0, TILE, (6, 2)), 4, axis=0)
             tris.append(t + sum(len(x) for x in verts))
             verts.append(v)
-            # Moving parts and the hand wear a coarser pattern (see MOVING_MIN_WAVELENGTH_M).
-            scale = moving_scale if lab != 0 else 1.0
-            tex.append(uv / (TEXEL_M * scale) + offsets)
-            owner.append(np.full(len(t), lab))
-            box_of.append(np.full(len(t), len(box_of)))
             shade = rng.uniform(0.95, 1.05, (6, 1))
-            base = _HAND_TINT if lab == OCCLUDER_LABEL else _PART_TINTS[lab % len(_PART_TINTS)]
-            tint.append(np.repeat(base[None] * shade, 2, axis=0))
-            if lab == OCCLUDER_LABEL:
-                c = _CONTRAST_HAND
-            elif lab != 0:
-                c = _CONTRAST_MOVING
+            owner.append(np.full(len(t), lab))
+            group.append(np.full(len(t), grp))
+            box_of.append(np.full(len(t), len(box_of)))
+            if self.appearance == "random" and lab != OCCLUDER_LABEL:
+                # Every surface draws its look from one distribution, moving or not.
+                kind = int(look_rng.integers(len(TEXTURE_KINDS)))
+                scale = float(np.exp(look_rng.uniform(np.log(0.5), np.log(4.0))))
+                lo = float(look_rng.uniform(0.03, 0.6))
+                c = (lo, lo + float(look_rng.uniform(0.08, 0.95)) * (1.0 - lo))
+                base = look_rng.uniform(0.35, 1.0, 3)
+                tex.append(uv / (TEXEL_M * scale) + offsets)
+                row.append(np.full(len(t), kind * TILE, np.float32))
             else:
-                c = _CONTRAST_ROOM if j < len(ROOM_BOXES) else _CONTRAST_CARCASS
+                # Classic: moving parts and the hand wear a coarser pattern (see
+                # MOVING_MIN_WAVELENGTH_M) unless the look is 'even'.
+                coarse = lab != 0 and (self.appearance == "classic" or lab == OCCLUDER_LABEL)
+                scale = moving_scale if coarse else 1.0
+                tex.append(uv / (TEXEL_M * scale) + offsets)
+                base = _HAND_TINT if lab == OCCLUDER_LABEL else _PART_TINTS[lab % len(_PART_TINTS)]
+                if lab == OCCLUDER_LABEL:
+                    c = _CONTRAST_HAND
+                elif lab != 0:
+                    c = _CONTRAST_MOVING if self.appearance == "classic" else _CONTRAST_CARCASS
+                else:
+                    c = _CONTRAST_ROOM if j < len(ROOM_BOXES) else _CONTRAST_CARCASS
+                # Skin in a random look: its texture is the smooth first kind's.
+                row.append(np.zeros(len(t), np.float32))
+            tint.append(np.repeat(np.asarray(base)[None] * shade, 2, axis=0))
             contrast.append(np.tile(c, (len(t), 1)))
         self.vertices = np.concatenate(verts)  # (V, 3) at rest, in W (hand: in its frame)
         self.triangles = np.concatenate(tris).astype(np.uint32)  # (T, 3)
@@ -221,6 +356,12 @@ class Renderer:
         tri_contrast = np.concatenate(contrast).astype(np.float32)  # (T, 2) darkest, brightest
         self.vertex_owner = np.zeros(len(self.vertices), dtype=np.int64)
         self.vertex_owner[self.triangles.reshape(-1)] = np.repeat(self.tri_owner, 3)
+        # Which pose moves a vertex: a part's (0..P-1), the hand's (P), a crossing arm's (P+1..).
+        tri_group = np.concatenate(group).astype(np.int64)
+        self.vertex_group = np.zeros(len(self.vertices), dtype=np.int64)
+        self.vertex_group[self.triangles.reshape(-1)] = np.repeat(tri_group, 3)
+        self._tri_group = tri_group
+        self._tri_row = np.append(np.concatenate(row), np.float32(0.0)).astype(np.float32)
         # Per-triangle tables, each with one extra entry at the end for "no hit": texel
         # coordinates of corner 0 and the edges to corners 1 and 2 (6, T + 1), one row per
         # coordinate so that a pixel's texel coordinate is built from contiguous gathers; colour
@@ -271,16 +412,18 @@ class Renderer:
     def _posed_mesh(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Vertices (V, 3) in camera k and the indices of the triangles present."""
         m = self.motion
-        poses = np.empty((len(self.scene.parts) + 1, 4, 4))
-        poses[:-1] = self._T_ck_w[k][None] @ m.T_w_part[:, k]
-        poses[-1] = self._T_ck_w[k] @ m.T_w_hand[k]
-        idx = np.where(self.vertex_owner == OCCLUDER_LABEL, len(poses) - 1, self.vertex_owner)
-        P = poses[idx]
+        n_parts, n_cross = len(self.scene.parts), len(self.scene.crossers)
+        poses = np.empty((n_parts + 1 + n_cross, 4, 4))
+        poses[:n_parts] = self._T_ck_w[k][None] @ m.T_w_part[:, k]
+        poses[n_parts] = self._T_ck_w[k] @ m.T_w_hand[k]
+        present = np.ones(len(poses), dtype=bool)
+        present[n_parts] = m.hand_present[k]
+        if n_cross:
+            poses[n_parts + 1:] = self._T_ck_w[k][None] @ m.T_w_crossers[:, k]
+            present[n_parts + 1:] = m.crossers_present[:, k]
+        P = poses[self.vertex_group]
         v = np.einsum("vij,vj->vi", P[:, :3, :3], self.vertices) + P[:, :3, 3]
-        keep = np.ones(len(self.triangles), dtype=bool)
-        if not m.hand_present[k]:
-            keep = self.tri_owner != OCCLUDER_LABEL
-        return v, np.nonzero(keep)[0]
+        return v, np.nonzero(present[self._tri_group])[0]
 
     def _cast(self, verts: np.ndarray, tris: np.ndarray, rays: np.ndarray | None = None) -> _Hits:
         """The first hits of rays (..., 6) (every pixel's if None) with triangles ``tris`` (N,).
@@ -434,7 +577,7 @@ class Renderer:
         tv = verts[self.triangles]
         n = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
         n /= np.linalg.norm(n, axis=1, keepdims=True)
-        light_ck = self._T_ck_w[k][:3, :3] @ _LIGHT_W
+        light_ck = self._T_ck_w[k][:3, :3] @ self.look.light(float(self.motion.timeline.u[k]))
         shade = 0.55 + 0.45 * np.clip(n @ light_ck, 0.0, 1.0)
         colour = self._tri_colour.copy()
         colour[:-1] *= shade[:, None]
@@ -460,13 +603,20 @@ class Renderer:
             np.maximum(tmp, 0.0, out=tmp)
             tmp *= np.float32(TILE)
             t -= tmp
-        grey = cv2.remap(self.texture, tx[0], tx[1], cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_WRAP)
+        if self.appearance == "random":
+            tx[1] += _gather(self._tri_row, tri, out=tmp)
+        interpolation = cv2.INTER_NEAREST if self.look.point_sampled else cv2.INTER_LINEAR
+        grey = cv2.remap(self.texture, tx[0], tx[1], interpolation, borderMode=cv2.BORDER_WRAP)
         tri3 = cv2.merge([tri] * 3) if tri.dtype == np.uint8 else tri
         rgb = _gather(colour[:, 3:6], tri3)
         rgb *= cv2.merge([grey] * 3)
         rgb += _gather(colour[:, 0:3], tri3)
-        rgb = cv2.GaussianBlur(rgb, (0, 0), OPTICS_SIGMA_PX)
+        if self.look.optics_sigma_px > 0:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), self.look.optics_sigma_px)
+        stamps = self.motion.timeline.stamps
+        gain = self.look.exposure(float(stamps[k] - stamps[0]))
+        if gain != 1.0:
+            rgb *= np.float32(gain)
         labels = _gather(self._tri_label, tri)
         depth_true = np.where(valid, z, np.float32(np.nan))
 
@@ -488,7 +638,7 @@ class Renderer:
             rgb=rgb8,
             depth=depth,
             intrinsics=opts.intrinsics,
-            T_world_camera=self.motion.T_c0_ck[k],
+            T_world_camera=self.motion.T_c0_ck[k] if self.tf else None,
         )
         return frame, FrameTruth(k, labels, depth_true)
 
@@ -587,20 +737,22 @@ def _kinect_depth(z: np.ndarray, cos_inc: np.ndarray, opts: SynthOptions, pool: 
     return out.astype(np.float32)
 
 
-def render_scene(name: str, options: SynthOptions | None = None
+def render_scene(name: str, options: SynthOptions | None = None, *, tf: bool = False
                  ) -> Iterator[tuple[Frame, FrameTruth]]:
     """Render a synthetic scene frame by frame.
 
     Args:
         name: one of ``list_scenes()``.
         options: rendering options; defaults if None.
+        tf: give each Frame the true camera pose (see ``Renderer``).
 
     Returns:
         An iterator of (Frame, FrameTruth), one per frame. ``Frame.T_world_camera`` is the true
-        camera pose ``T_c0_ck`` (the identity throughout for a static camera).
+        camera pose ``T_c0_ck`` with ``tf`` (the identity throughout for a static camera), else
+        None.
 
     Raises:
         UsageError: unknown scene.
     """
     options = options or SynthOptions()
-    return iter(Renderer(get_scene(name), options))
+    return iter(Renderer(get_scene(name, options.seed), options, tf=tf))

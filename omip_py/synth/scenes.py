@@ -25,7 +25,10 @@ __all__ = [
     "JointSpec",
     "PartSpec",
     "SceneSpec",
+    "Crosser",
     "list_scenes",
+    "scene_families",
+    "random_scene",
     "get_scene",
     "ROOM_BOXES",
 ]
@@ -161,6 +164,22 @@ class PartSpec:
 
 
 @dataclass(frozen=True)
+class Crosser:
+    """An occluder (a person's hand and arm) that crosses the view, whatever the parts do.
+
+    Its boxes are given in its own frame, W-aligned; the frame's origin moves from ``start`` to
+    ``end`` (W) between normalised times ``u0`` and ``u1`` (smoothly), and is out of the scene
+    before and after.
+    """
+
+    boxes: tuple[Box, ...]
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    u0: float
+    u1: float
+
+
+@dataclass(frozen=True)
 class SceneSpec:
     """A whole scene: parts (part 0 static, parents before children) and the camera at rest.
 
@@ -177,6 +196,9 @@ class SceneSpec:
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
     hand_boxes: tuple[Box, ...] = field(default=())
+    crossers: tuple[Crosser, ...] = field(default=())
+    randomised: bool = False
+    """Drawn by a scene family: the renderer then randomises every surface's look too."""
 
     @property
     def part_names(self) -> tuple[str, ...]:
@@ -410,6 +432,145 @@ def _scene_free() -> SceneSpec:
     )
 
 
+# A person's forearm and hand held across the view, in their own frame (origin at the palm):
+# the arm reaches back towards -x, as an arm passing from the left would.
+_ARM = (
+    _box((-0.05, 0.05), (-0.03, 0.03), (-0.05, 0.05)),
+    _box((-0.50, -0.05), (-0.04, 0.04), (-0.045, 0.035)),
+)
+
+
+def _scene_crossing() -> SceneSpec:
+    door = _scene_door()
+    # Between the camera and the cabinet, at about half the distance, while the door opens.
+    eye, target = np.asarray(door.eye), np.asarray(door.target)
+    mid = eye + 0.55 * (target - eye)
+    across = np.cross(target - eye, [0.0, 0.0, 1.0])
+    across /= np.linalg.norm(across)
+    start, end = mid - 0.9 * across, mid + 0.9 * across
+    arm = Crosser(_ARM, tuple(start.tolist()), tuple(end.tolist()), 0.30, 0.50)
+    return SceneSpec(
+        "crossing",
+        "the cabinet door of 'door' swung open while a person's hand and arm pass across the view",
+        door.parts, door.eye, door.target, hand_boxes=_HAND, crossers=(arm,),
+    )
+
+
+#: The joint kinds of the random scene family.
+RANDOM_KINDS = ("drawer", "door", "lid", "sliding pane", "bottom-hinged door")
+
+
+def random_scene(seed: int) -> SceneSpec:
+    """A scene of the ``random`` family: one moving part of a random kind, size and pose.
+
+    Per seed: the kind (``RANDOM_KINDS``), the part's front covering 3-20 % of a 640x480 image
+    at fx = 525 (seen square on; the view's slant makes it less), its aspect, the camera 0.8-3 m
+    from it at a random azimuth and elevation, and the motion (onset, travel, a partial return).
+    The renderer randomises every surface's look (``SceneSpec.randomised``).
+    """
+    rng = np.random.default_rng([seed, 11])
+    kind = RANDOM_KINDS[int(rng.integers(len(RANDOM_KINDS)))]
+    distance = float(rng.uniform(0.8, 3.0))
+    share = float(rng.uniform(0.03, 0.20))
+    view_w, view_h = distance * 640 / 525, distance * 480 / 525
+    area = share * view_w * view_h
+    aspect = {"drawer": (1.3, 3.0), "door": (0.35, 0.8), "lid": (1.0, 2.0),
+              "sliding pane": (0.6, 1.6), "bottom-hinged door": (1.0, 2.0)}[kind]
+    r = float(rng.uniform(*aspect))
+    w, h = float(np.sqrt(area * r)), float(np.sqrt(area / r))
+    margin = max(0.03, 0.08 * max(w, h))
+    base = float(rng.uniform(0.0, 0.5))  # the carcass stands on the floor or a plinth
+    u0 = float(rng.uniform(0.08, 0.3))
+    u1 = min(u0 + float(rng.uniform(0.25, 0.45)), 0.8)
+    back = float(rng.uniform(0.3, 0.8))  # share of the travel that is undone
+    tail = min(u1 + 0.1, 0.95)
+
+    def profile(top: float) -> Profile:
+        return Profile(((0.0, 0.0), (u0, 0.0), (u1, top), (min(u1 + 0.04, tail), top),
+                        (tail, top * (1.0 - 0.5 * back)), (1.0, top * (1.0 - 0.5 * back))))
+
+    y_front = 0.25
+    if kind == "lid":
+        depth = h
+        chest_h = float(rng.uniform(0.3, 0.8)) * max(w, 0.4)
+        x = (-w / 2, w / 2)
+        chest = _box((x[0], x[1]), (y_front, y_front + depth), (0.0, chest_h))
+        lid, handle, point, axis, grip = _lid_boxes(x, (y_front, y_front + depth), chest_h,
+                                                    max(0.02, 0.06 * h))
+        angle = float(rng.uniform(45, 80)) * _DEG
+        static = _big_room(y_front + depth) + (chest,)
+        moving = PartSpec("lid", (lid, handle), 0,
+                          JointSpec("revolute", axis, point, profile(angle)), handle=grip)
+        target = (0.0, y_front + depth / 2, chest_h)
+        elevation = float(rng.uniform(25, 45))
+    else:
+        z = (base + margin, base + margin + h)
+        x = (-w / 2, w / 2)
+        carcass_depth = max(0.45, 0.6 * min(w, h))
+        carcass = _box((x[0] - margin, x[1] + margin), (y_front, y_front + carcass_depth),
+                       (base, z[1] + margin))
+        static = _big_room(y_front + carcass_depth) + (carcass,)
+        zc = (z[0] + z[1]) / 2.0
+        elevation = float(rng.uniform(5, 35))
+        target = (0.0, y_front, zc)
+        if kind == "drawer":
+            body_depth = 0.9 * carcass_depth
+            drawer = _box(x, (y_front - 0.005, y_front - 0.005 + body_depth), z)
+            hw = min(0.07, 0.3 * w)
+            handle = _box((-hw, hw), (y_front - 0.028, y_front - 0.005),
+                          (zc - 0.012, zc + 0.012))
+            travel = float(rng.uniform(0.4, 0.8)) * body_depth
+            moving = PartSpec("drawer", (drawer, handle), 0,
+                              JointSpec("prismatic", (0.0, -1.0, 0.0), None, profile(travel)),
+                              handle=(0.0, y_front - 0.028, zc))
+        elif kind == "door":
+            panel, handle, point, axis, grip = _door_boxes(x, z, bool(rng.integers(2)))
+            angle = float(rng.uniform(50, 90)) * _DEG
+            moving = PartSpec("door", (panel, handle), 0,
+                              JointSpec("revolute", axis, point, profile(angle)), handle=grip)
+        elif kind == "sliding pane":
+            # A pane in front of the carcass's front sliding sideways or up, in its own plane.
+            panel = _box(x, (0.228, 0.248), z)
+            handle = _box((x[1] - 0.05, x[1] - 0.03), (0.205, 0.228), (zc - 0.06, zc + 0.06))
+            if rng.integers(2):
+                axis, extent = (1.0 if rng.integers(2) else -1.0, 0.0, 0.0), w
+            else:
+                axis, extent = (0.0, 0.0, 1.0), h
+            travel = float(rng.uniform(0.3, 0.7)) * extent
+            moving = PartSpec("pane", (panel, handle), 0,
+                              JointSpec("prismatic", axis, None, profile(travel)),
+                              handle=(x[1] - 0.04, 0.205, zc))
+        else:
+            # Hinged along its bottom front edge: turning about +x drops its top towards the
+            # camera, and its face turns away from the camera as it opens.
+            panel = _box(x, (0.228, 0.248), z)
+            handle = _box((-min(0.1, 0.3 * w), min(0.1, 0.3 * w)), (0.205, 0.228),
+                          (z[1] - 0.05, z[1] - 0.03))
+            angle = float(rng.uniform(45, 85)) * _DEG
+            moving = PartSpec("oven door", (panel, handle), 0,
+                              JointSpec("revolute", (1.0, 0.0, 0.0), (0.0, 0.228, z[0]),
+                                        profile(angle)),
+                              handle=(0.0, 0.205, z[1] - 0.04))
+    azimuth = float(rng.uniform(-30, 30))
+    cam = _camera(target, distance, azimuth, elevation)
+    return SceneSpec(
+        "random",
+        f"seed {seed}: {kind}, {100 * share:.0f} % of the image, {distance:.2f} m away",
+        (PartSpec("static", static), moving),
+        **cam,
+        hand_boxes=_HAND,
+        randomised=True,
+    )
+
+
+def _big_room(wall_y: float) -> tuple[Box, Box]:
+    """Floor and back wall wide enough for a camera 3 m away, the wall behind ``wall_y``."""
+    return (
+        _box((-6.0, 6.0), (-4.5, wall_y + 0.1), (-0.05, 0.0)),
+        _box((-6.0, 6.0), (wall_y + 0.05, wall_y + 0.1), (0.0, 4.0)),
+    )
+
+
 _SCENES = {
     "drawer": _scene_drawer,
     "door": _scene_door,
@@ -418,25 +579,35 @@ _SCENES = {
     "chain": _scene_chain,
     "free": _scene_free,
     "static": _scene_static,
+    "crossing": _scene_crossing,
 }
+
+_FAMILIES = {"random": random_scene}
 
 
 def list_scenes() -> list[str]:
-    """Names of the synthetic scenes."""
+    """Names of the named synthetic scenes."""
     return list(_SCENES)
 
 
-def get_scene(name: str) -> SceneSpec:
-    """The scene definition of a name.
+def scene_families() -> list[str]:
+    """Names of the scene families: a family's scene is drawn from the rendering's seed."""
+    return list(_FAMILIES)
+
+
+def get_scene(name: str, seed: int = 0) -> SceneSpec:
+    """The scene definition of a name, or of a family's member for a seed.
 
     Raises:
         UsageError: unknown scene (the message lists the known ones).
     """
     from omip_py.errors import UsageError
 
+    if name in _FAMILIES:
+        return _FAMILIES[name](seed)
     try:
         return _SCENES[name]()
     except KeyError:
         raise UsageError(
-            f"unknown scene {name!r}; the scenes are: {', '.join(_SCENES)}"
+            f"unknown scene {name!r}; the scenes are: {', '.join([*_SCENES, *_FAMILIES])}"
         ) from None

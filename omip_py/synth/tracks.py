@@ -226,7 +226,7 @@ def point_tracks(
         UsageError: unknown scene.
     """
     options = options or SynthOptions()
-    scene = get_scene(name)
+    scene = get_scene(name, options.seed)
     motion = scene_motion(scene, options)
     geo = _Geometry(scene, motion, options)
     rng = np.random.default_rng([options.seed, 3])

@@ -277,7 +277,7 @@ def scene_truth(name: str, options: SynthOptions | None = None) -> SceneTruth:
         UsageError: unknown scene.
     """
     options = options or SynthOptions()
-    scene = get_scene(name)
+    scene = get_scene(name, options.seed)
     return truth_from_motion(scene, options, scene_motion(scene, options))
 
 
