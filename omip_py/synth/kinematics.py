@@ -157,7 +157,8 @@ def _camera_sweep(u: np.ndarray, seed: int) -> np.ndarray:
     direction = np.array([np.cos(phi), 0.3 * np.sin(phi), 0.2 * rng.uniform(-1, 1)])
     direction /= np.linalg.norm(direction)
     s = smoothstep(u)
-    wobble = 0.005 * np.sin(2 * np.pi * (3.0 * u + rng.uniform(0, 1)))
+    phase = rng.uniform(0, 1)
+    wobble = 0.005 * (np.sin(2 * np.pi * (3.0 * u + phase)) - np.sin(2 * np.pi * phase))
     out = np.tile(np.eye(4), (len(u), 1, 1))
     turn = np.sign(rng.uniform(-1, 1)) * 10.0 * np.pi / 180.0
     # About the camera's y axis (down in the image): a pan; a little tilt about x as well.

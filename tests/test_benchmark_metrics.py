@@ -1,0 +1,108 @@
+"""The benchmark's measures do not flatter: free features are misses, a split part is spurious,
+the bar checks the online axis and the latency, frames/s include the end of the run."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from omip_py.benchmark import evaluate_run, evaluate_scene
+from omip_py.estimator import JointState
+from omip_py.synth import SynthOptions, scene_truth
+
+OPTS = SynthOptions(frames=20, width=64, height=48, fx=52.5, fy=52.5)
+
+
+def _joint(parent: int, child: int, axis, point=None) -> JointState:
+    return JointState(parent=parent, child=child, type="prismatic",
+                      probabilities={"prismatic": 0.97, "rigid": 0.03}, axis=np.asarray(axis),
+                      point=None if point is None else np.asarray(point), value=0.22,
+                      in_tree=True)
+
+
+def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0):
+    """A finished run on the drawer scene: features on a grid of a label image whose right half
+    is the drawer; ``body_of_drawer(i)`` gives the i-th drawer feature's body (None: free)."""
+    truth = scene_truth("drawer", OPTS)
+    jt = truth.joint_of("drawer")
+    labels = np.zeros((48, 64), np.int16)
+    labels[:, 32:] = 1
+    v, u = np.mgrid[2:48:4, 2:64:4]
+    pixels = np.stack([u.ravel(), v.ravel()], 1).astype(float)
+    ids = np.arange(len(pixels))
+    feature_body, n_drawer = {}, 0
+    for fid, (x, _) in zip(ids, pixels, strict=True):
+        if x < 32:
+            feature_body[int(fid)] = 0
+        else:
+            b = body_of_drawer(n_drawer)
+            n_drawer += 1
+            if b is not None:
+                feature_body[int(fid)] = b
+    a = np.radians(online_tilt_deg)
+    other = np.cross(jt.axis, [1.0, 0, 0])
+    other /= np.linalg.norm(other)
+    online_axis = np.cos(a) * jt.axis + np.sin(a) * other
+    joint = _joint(0, 1, jt.axis)
+    online = _joint(0, 1, online_axis)
+    bodies_alive = sorted(set(feature_body.values()))
+    estimates = []
+    for k in range(truth.n_frames):
+        est_joints = [online] if k >= max(right_from, jt.onset) else []
+        estimates.append(SimpleNamespace(
+            frame_index=k, joints=SimpleNamespace(joints=est_joints),
+            features=SimpleNamespace(pixels=pixels, ids=ids, lost_ids=[]),
+            bodies=SimpleNamespace(feature_body=feature_body)))
+    result = SimpleNamespace(
+        joints=[joint], online_joints=[online], last_frame=truth.n_frames - 1,
+        frames_processed=truth.n_frames, timing={}, warnings=[],
+        bodies=[SimpleNamespace(id=b, static=b == 0, centroid=np.zeros(3))
+                for b in bodies_alive])
+    return evaluate_run(truth, estimates, result, labels, 30.0), n_drawer
+
+
+def test_a_clean_run_meets_the_bar():
+    report, _ = _run(lambda i: 1)
+    assert report.spurious == 0 and report.f_measure == pytest.approx(1.0)
+    assert report.joints[0].found and report.passed
+
+
+def test_free_features_on_a_part_count_as_misses():
+    report, n = _run(lambda i: 1 if i % 4 else None)
+    recall = (n - len(range(0, n, 4))) / n
+    assert report.f_measure == pytest.approx((1.0 + 2 * recall / (1 + recall)) / 2)
+
+
+def test_a_part_split_into_two_bodies_is_spurious():
+    report, _ = _run(lambda i: 1 if i % 2 else 2)
+    assert report.spurious == 1
+    assert not report.passed
+
+
+def test_the_bar_checks_the_online_axis_and_the_latency():
+    tilted, _ = _run(lambda i: 1, online_tilt_deg=4.0)
+    assert tilted.joints[0].axis_err_deg == pytest.approx(0.0, abs=1e-6)
+    assert tilted.joints[0].axis_err_online_deg == pytest.approx(4.0, abs=1e-6)
+    assert not tilted.passed
+    late, _ = _run(lambda i: 1, right_from=10_000)
+    assert late.joints[0].latency_frames is None and not late.passed
+
+
+def test_frames_per_second_include_the_end_of_the_run(monkeypatch: pytest.MonkeyPatch):
+    import time
+
+    from omip_py import pipeline
+
+    finish = pipeline.Tracker.finish
+
+    def slow_finish(self, **kwargs):
+        time.sleep(1.0)
+        return finish(self, **kwargs)
+
+    monkeypatch.setattr(pipeline.Tracker, "finish", slow_finish)
+    opts = SynthOptions(frames=6, width=64, height=48, fx=52.5, fy=52.5, noise="none")
+    report = evaluate_scene("static", opts)
+    assert report.fps < 6.0  # 6 frames and at least a second in finish()
+    assert report.camera_source == "estimated"
