@@ -121,3 +121,23 @@ def test_crossing_arm_passes_in_front_of_the_door_while_it_opens():
     seen = np.nonzero(shares > 0)[0] * 2
     # The arm is in view while the door is swinging.
     assert np.any(np.diff(door.values)[seen[seen < 99]] > 0)
+
+
+def test_motion_blur_smears_only_what_moves():
+    o = dict(frames=60, noise="none", width=320, height=240, fx=262.5, fy=262.5)
+    sharp = Renderer(get_scene("drawer"), SynthOptions(**o))
+    blurred = Renderer(get_scene("drawer"), SynthOptions(motion_blur=1.0, **o))
+
+    def detail(frame, mask):
+        grey = frame.rgb.astype(float).mean(axis=2)
+        return np.abs(np.diff(grey, axis=1))[mask[:, 1:]].mean()
+
+    at_rest_a, _ = sharp.render(0)
+    at_rest_b, _ = blurred.render(0)
+    assert at_rest_a.rgb.tobytes() == at_rest_b.rgb.tobytes()
+    fa, ta = sharp.render(20)  # the drawer is being pulled
+    fb, tb = blurred.render(20)
+    assert np.array_equal(ta.labels, tb.labels)
+    drawer, room = ta.labels == 1, ta.labels == 0
+    assert detail(fb, drawer) < 0.92 * detail(fa, drawer)
+    assert detail(fb, room) == pytest.approx(detail(fa, room), rel=0.01)

@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "random sampling, blur, lighting and exposure drift)")
     parser.add_argument("--randomise", action="store_true",
                         help="the same as --appearance random")
+    parser.add_argument("--motion-blur", type=float, default=0.0, metavar="SHARE",
+                        help="motion blur: the share of the frame interval the shutter stays "
+                        "open (0 to 1; default 0, none)")
     parser.add_argument("--tf", action="store_true",
                         help="write the true camera pose on /tf (TUM: groundtruth.txt); without "
                         "it a recording carries no camera motion and a run estimates it")
@@ -102,6 +105,7 @@ def _options(args: argparse.Namespace):
         frames=args.frames, seed=args.seed, width=args.width, height=args.height,
         fx=focal, fy=focal, camera=args.camera, noise=args.noise, hand=args.hand,
         drop_frames=args.drop_frames, appearance=_appearance(args),
+        motion_blur=getattr(args, "motion_blur", 0.0),
     )
 
 

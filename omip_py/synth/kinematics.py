@@ -247,9 +247,10 @@ def _hand(scene: SceneSpec, u: np.ndarray, T_w_part: np.ndarray):
     return T, present, which
 
 
-def scene_motion(scene: SceneSpec, options: SynthOptions) -> SceneMotion:
-    """All poses of a scene at the frames of ``options``."""
-    tl = timeline(options)
+def scene_motion(scene: SceneSpec, options: SynthOptions, at: Timeline | None = None
+                 ) -> SceneMotion:
+    """All poses of a scene at the frames of ``options`` (or at the moments ``at``)."""
+    tl = at or timeline(options)
     F = len(tl.u)
     P = len(scene.parts)
     T_w_part = np.tile(np.eye(4), (P, F, 1, 1))

@@ -45,6 +45,9 @@ class SynthOptions:
             and contrast from one distribution for every part, and per rendering point-sampled
             or interpolated texels, a random camera blur, lighting and exposure drift. The
             ``random`` scene family always looks random.
+        motion_blur: the share of the frame interval the shutter stays open (0: none, 1: the
+            whole interval); the colour image is the mean of renderings over that time ending
+            at the frame's stamp (depth and labels are those at the stamp).
     """
 
     frames: int = 300
@@ -63,6 +66,7 @@ class SynthOptions:
     max_range_m: float = 4.5
     min_range_m: float = 0.4
     appearance: str = "classic"
+    motion_blur: float = 0.0
 
     def __post_init__(self) -> None:
         if self.frames < 2:
@@ -75,6 +79,9 @@ class SynthOptions:
             raise UsageError(
                 f"camera must be one of {', '.join(CAMERA_MODES)}, got {self.camera!r}"
             )
+        if not 0.0 <= self.motion_blur <= 1.0:
+            raise UsageError(f"motion_blur is a share of the frame interval in [0, 1], "
+                             f"got {self.motion_blur}")
         if self.appearance not in APPEARANCES:
             raise UsageError(
                 f"appearance must be one of {', '.join(APPEARANCES)}, got {self.appearance!r}"

@@ -20,13 +20,13 @@ generator seeded by (seed, frame).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
 from omip_py.estimator import Frame
-from omip_py.synth.kinematics import SceneMotion, scene_motion
+from omip_py.synth.kinematics import SceneMotion, Timeline, scene_motion
 from omip_py.synth.options import SynthOptions
 from omip_py.synth.scenes import ROOM_BOXES, Box, SceneSpec, get_scene
 from omip_py.synth.truth import NO_LABEL, OCCLUDER_LABEL, SceneTruth, truth_from_motion
@@ -52,6 +52,8 @@ COLOR_SIGMA = 2.5
 #: pixel changed its image by more than a translation does, and LK residuals of correct tracks on
 #: the drawer were 9.6 grey levels (median; static surfaces 0) against 3.0 with a 1-pixel blur.
 OPTICS_SIGMA_PX = 1.0
+#: Renderings averaged over a frame's exposure with motion blur (the frame's own and earlier).
+MOTION_BLUR_SAMPLES = 4
 
 _PART_TINTS = np.array(
     [
@@ -397,6 +399,16 @@ class Renderer:
         self._tri_box = np.append(np.concatenate(box_of), np.iinfo(box_dtype).max).astype(box_dtype)
         self._static_tris = np.nonzero(self.tri_owner == 0)[0]
         self._static_vertices = np.unique(self.triangles[self._static_tris])
+        # Motion blur: renderers of the same scene at earlier moments of each frame's exposure.
+        self._shutter: list[Renderer] = []
+        if options.motion_blur > 0:
+            still = replace(options, motion_blur=0.0)
+            tl = self.motion.timeline
+            duration = max(float(tl.stamps[-1] - tl.stamps[0]), 1e-9)
+            for j in range(1, MOTION_BLUR_SAMPLES):
+                back = options.motion_blur * j / (MOTION_BLUR_SAMPLES - 1) / options.rate_hz
+                sub = Timeline(tl.stamps - back, tl.slots, np.clip(tl.u - back / duration, 0, 1))
+                self._shutter.append(Renderer(scene, still, scene_motion(scene, still, sub)))
         self._static_hits: _Hits | None = None
         self._static_key: np.ndarray | None = None
         self._last_static_vertices: np.ndarray | None = None
@@ -567,6 +579,42 @@ class Renderer:
         import cv2
 
         opts = self.options
+        rgb, z, tri, plane, valid = self._shade(k)
+        if self._shutter:
+            # Motion blur: the colour averaged over the exposure; depth and labels at its end.
+            for sub in self._shutter:
+                rgb += sub._shade(k)[0]
+            rgb *= np.float32(1.0 / (1 + len(self._shutter)))
+        labels = _gather(self._tri_label, tri)
+        depth_true = np.where(valid, z, np.float32(np.nan))
+
+        if opts.noise == "kinect":
+            rng = np.random.default_rng([opts.seed, 5, k])
+            cos_inc = _gather(plane, tri)
+            cos_inc *= self._inv_ray_norm
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cos_inc /= z
+            depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
+            rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
+            np.maximum(rgb, 0.0, out=rgb)
+        else:
+            depth = depth_true.copy()
+        rgb8 = cv2.convertScaleAbs(rgb)  # rounds and saturates at 255
+        frame = Frame(
+            index=k,
+            stamp=float(self.motion.timeline.stamps[k]),
+            rgb=rgb8,
+            depth=depth,
+            intrinsics=opts.intrinsics,
+            T_world_camera=self.motion.T_c0_ck[k] if self.tf else None,
+        )
+        return frame, FrameTruth(k, labels, depth_true)
+
+    def _shade(self, k: int) -> tuple[np.ndarray, ...]:
+        """The noise-free colour (H, W, 3) float32 of frame k, with the hits' depth z (H, W),
+        triangle indices (H, W), per-triangle plane offsets (T + 1,) and the hit mask (H, W)."""
+        import cv2
+
         verts, tri_idx = self._posed_mesh(k)
         hits = self._hits(verts, tri_idx)
         z, tri, bary = hits.z, hits.tri, hits.bary
@@ -617,30 +665,7 @@ class Renderer:
         gain = self.look.exposure(float(stamps[k] - stamps[0]))
         if gain != 1.0:
             rgb *= np.float32(gain)
-        labels = _gather(self._tri_label, tri)
-        depth_true = np.where(valid, z, np.float32(np.nan))
-
-        if opts.noise == "kinect":
-            rng = np.random.default_rng([opts.seed, 5, k])
-            cos_inc = _gather(plane, tri)
-            cos_inc *= self._inv_ray_norm
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cos_inc /= z
-            depth = _kinect_depth(depth_true, cos_inc, opts, self._noise, rng)
-            rgb += self._noise.normal(rgb.shape, rng) * np.float32(COLOR_SIGMA)
-            np.maximum(rgb, 0.0, out=rgb)
-        else:
-            depth = depth_true.copy()
-        rgb8 = cv2.convertScaleAbs(rgb)  # rounds and saturates at 255
-        frame = Frame(
-            index=k,
-            stamp=float(self.motion.timeline.stamps[k]),
-            rgb=rgb8,
-            depth=depth,
-            intrinsics=opts.intrinsics,
-            T_world_camera=self.motion.T_c0_ck[k] if self.tf else None,
-        )
-        return frame, FrameTruth(k, labels, depth_true)
+        return rgb, z, tri, plane, valid
 
     def __iter__(self) -> Iterator[tuple[Frame, FrameTruth]]:
         for k in range(self.n_frames):
