@@ -186,22 +186,36 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
         scene=truth.scene, camera=truth.options.camera, frames=result.frames_processed,
         joints=reports, moving_bodies=len([b for b in result.bodies if not b.static]),
         spurious=spurious,
-        f_measure=_f_measure(last.bodies.feature_body, feature_label, segmentation_scores),
+        f_measure=_f_measure(last.bodies.feature_body, feature_label, segmentation_scores,
+                             last_labels),
         fps=fps, per_level_ms=dict(result.timing.get("per_level_ms", {})),
         lost_tracks=int(sum(len(e.features.lost_ids) for e in estimates)),
         warnings=list(result.warnings),
     )
 
 
-def _f_measure(feature_body, feature_label, scores) -> float | None:
+#: Share of the image a part must cover on the last frame to be scored by the segmentation even
+#: when no feature lies on it.
+VISIBLE_PART_SHARE = 0.005
+
+
+def _f_measure(feature_body, feature_label, scores, labels: np.ndarray | None = None
+               ) -> float | None:
     """Mean F-measure over the parts, counted over every feature on a part: a free feature
-    (assigned to no body) is a miss of its part."""
+    (assigned to no body) is a miss of its part, and a part in view (``VISIBLE_PART_SHARE`` of
+    the label image) without a single feature scores 0."""
     ids = [f for f in feature_label if feature_label[f] >= 0]
     if not ids:
         return None
     true = np.array([feature_label[f] for f in ids])
     pred = np.array([feature_body.get(f, -1) for f in ids])
-    return float(scores(true, pred)["mean_f_measure"])
+    s = scores(true, pred)
+    n_parts = len(s["true_segments"])
+    if labels is not None:
+        visible = {int(p) for p in np.unique(labels) if p >= 0
+                   and (labels == p).mean() >= VISIBLE_PART_SHARE}
+        n_parts += len(visible - set(s["true_segments"]))
+    return float(sum(s["f_measure"]) / n_parts)
 
 
 def _latency(estimates, pb, cb, jt, truth) -> int | None:

@@ -106,3 +106,19 @@ def test_frames_per_second_include_the_end_of_the_run(monkeypatch: pytest.Monkey
     report = evaluate_scene("static", opts)
     assert report.fps < 6.0  # 6 frames and at least a second in finish()
     assert report.camera_source == "estimated"
+
+
+def test_a_part_in_view_without_features_scores_zero():
+    truth = scene_truth("drawer", OPTS)
+    labels = np.zeros((48, 64), np.int16)
+    labels[:, 48:] = 1  # the drawer in view, but every feature on the static part
+    pixels = np.array([[u, v] for v in range(2, 48, 4) for u in range(2, 40, 4)], float)
+    ids = np.arange(len(pixels))
+    est = SimpleNamespace(frame_index=truth.n_frames - 1, joints=SimpleNamespace(joints=[]),
+                          features=SimpleNamespace(pixels=pixels, ids=ids, lost_ids=[]),
+                          bodies=SimpleNamespace(feature_body={int(i): 0 for i in ids}))
+    result = SimpleNamespace(joints=[], online_joints=[], last_frame=truth.n_frames - 1,
+                             frames_processed=truth.n_frames, timing={}, warnings=[],
+                             bodies=[SimpleNamespace(id=0, static=True, centroid=np.zeros(3))])
+    report = evaluate_run(truth, [est], result, labels, 30.0)
+    assert report.f_measure == pytest.approx(0.5)
