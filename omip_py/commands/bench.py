@@ -36,6 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "seeds (from --first-seed)")
     parser.add_argument("--first-seed", type=int, default=0, metavar="S",
                         help="first seed of the randomised suite (default 0)")
+    parser.add_argument("--random-camera", choices=("static", "moving", "sweep"),
+                        default="static", help="camera of the randomised suite (default static)")
+    parser.add_argument("--declared-static", action="store_true",
+                        help="add a row per static-camera named scene run with --static-camera "
+                        "(the headline row estimates the camera)")
     parser.add_argument("--external", metavar="DIR",
                         help="also run every scene folder under DIR (gt.json, labels.npz and a "
                         "recording) and score it")
@@ -99,6 +104,8 @@ def _named_suite(root: Path, scenes: list[str], args: argparse.Namespace) -> Non
     from omip_py.config import Config
 
     cases = [(s, "static", False) for s in scenes]
+    if args.declared_static:
+        cases += [(s, "static", "declared") for s in scenes]
     if not args.no_moving:
         for mode in _MOVING_MODES:
             for s in (s for s in _MOVING_SCENES if s in scenes):
@@ -107,8 +114,11 @@ def _named_suite(root: Path, scenes: list[str], args: argparse.Namespace) -> Non
                     cases.append((s, mode, True))
     reports = []
     for scene, camera, tf in cases:
+        declared = tf == "declared"
+        tf = tf is True
+        config = with_pipeline(Config(), static_camera=True) if declared else Config()
         rec = _render(root, scene, camera, args, args.seed, tf=tf)
-        report = evaluate_scene(scene, config=Config(), recording=rec, tf=tf)
+        report = evaluate_scene(scene, config=config, recording=rec, tf=tf)
         reports.append(report)
         print(format_reports([report]), flush=True)
     print("\n" + summary_table(reports, f"named scenes ({args.appearance} look, "
@@ -137,13 +147,14 @@ def _random_suite(root: Path, args: argparse.Namespace) -> None:
 
     reports = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        rec = _render(root, "random", "static", args, seed)
+        rec = _render(root, "random", args.random_camera, args, seed)
         report = evaluate_scene("random", config=Config(), recording=rec)
         report.scene = f"random ({get_scene('random', seed).description})"
         reports.append(report)
         print(format_reports([report]), flush=True)
     print("\n" + summary_table(reports, f"randomised suite, seeds {args.first_seed}-"
-                                        f"{args.first_seed + args.seeds - 1}"))
+                                        f"{args.first_seed + args.seeds - 1}, camera "
+                                        f"{args.random_camera}"))
 
 
 def _external_suite(root: Path, directory: str) -> None:
@@ -168,7 +179,7 @@ def summary_table(reports, title: str) -> str:
     import numpy as np
 
     out = [f"== summary: {title}",
-           "   scene                                           camera  source     structure  "
+           "   scene                                           camera  source           structure  "
            "axis deg  online  pos mm  value err  latency  seg F   fps   bar"]
     axes = []
     right = 0
@@ -181,7 +192,7 @@ def summary_table(reports, title: str) -> str:
             if j is not None and j.axis_err_deg is not None:
                 axes.append(j.axis_err_deg)
             out.append(
-                f"   {r.scene[:47]:47s} {r.camera:7s} {r.camera_source[:10]:10s} "
+                f"   {r.scene[:47]:47s} {r.camera:7s} {r.camera_source:16s} "
                 f"{'right' if ok else 'wrong':9s}  "
                 f"{_f(j and j.axis_err_deg, 2):>8s}  {_f(j and j.axis_err_online_deg, 2):>6s}  "
                 f"{_f(j and j.axis_pos_err_mm, 1):>6s}  {_f(j and j.value_err, 3):>9s}  "
