@@ -300,10 +300,7 @@ class Renderer:
         min_wavelength = max(0.01, 4 * 1.2 / min(options.fx, options.fy))
         self.appearance = "random" if scene.randomised else options.appearance
         self.look = _Look.draw(options.seed) if self.appearance == "random" else _Look.classic()
-        if self.appearance == "random":
-            self.texture = _texture_atlas(options.seed)
-        else:
-            self.texture = _texture(options.seed, min_wavelength)
+        self._min_wavelength = min_wavelength
         moving_scale = max(1.0, MOVING_MIN_WAVELENGTH_M / min_wavelength)
         rng = np.random.default_rng([options.seed, 7])
         look_rng = np.random.default_rng([options.seed, 13])
@@ -412,6 +409,14 @@ class Renderer:
         self._static_hits: _Hits | None = None
         self._static_key: np.ndarray | None = None
         self._last_static_vertices: np.ndarray | None = None
+
+    @property
+    def texture(self) -> np.ndarray:
+        """The texture image (a tile, or the random look's atlas of tiles), made when first
+        needed."""
+        if self.appearance == "random":
+            return _texture_atlas(self.options.seed)
+        return _texture(self.options.seed, self._min_wavelength)
 
     @property
     def n_frames(self) -> int:
