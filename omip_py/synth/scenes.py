@@ -169,7 +169,8 @@ class Crosser:
 
     Its boxes are given in its own frame, W-aligned; the frame's origin moves from ``start`` to
     ``end`` (W) between normalised times ``u0`` and ``u1`` (smoothly), and is out of the scene
-    before and after.
+    before and after. It is rendered (labelled as the occluder) but does not hide the ideal
+    point tracks of ``point_tracks``.
     """
 
     boxes: tuple[Box, ...]
