@@ -77,7 +77,7 @@ def test_camera_pose_comes_from_tf_unless_told_otherwise() -> None:
 
     opts = SynthOptions(frames=60, width=320, height=240, fx=262.5, fy=262.5, seed=3,
                         camera="moving")
-    frames = [f for f, _ in islice(render_scene("static", opts), 20)]
+    frames = [f for f, _ in islice(render_scene("static", opts, tf=True), 20)]
     with_tf, without = Tracker(), Tracker(with_pipeline(Config(), use_tf=False))
     for frame in frames:
         a, b = with_tf.step(frame), without.step(frame)
