@@ -1,7 +1,8 @@
 """omip-py: online estimation of articulated motion from RGB-D recordings, without ROS.
 
 The API for planners: ``run(path, config) -> Result``, ``iter_estimates(path, config)`` (the
-per-frame estimates) and ``Tracker`` (frames one at a time, for live cameras).
+per-frame estimates), ``Tracker`` (frames one at a time, for live cameras) and
+``run_batch(paths, out_dir, config)`` (many recordings on a Dask cluster).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ except PackageNotFoundError:  # running from a source tree without an install
     __version__ = "0.1.0"
 
 __all__ = ["run", "iter_estimates", "Tracker", "Result", "FrameEstimate", "CameraIntrinsics",
-           "Config", "__version__"]
+           "Config", "run_batch", "__version__"]
 
 _LAZY = {
     "run": "omip_py.pipeline",
@@ -25,6 +26,7 @@ _LAZY = {
     "FrameEstimate": "omip_py.pipeline",
     "CameraIntrinsics": "omip_py.estimator",
     "Config": "omip_py.config",
+    "run_batch": "omip_py.batch",
 }
 
 

@@ -17,6 +17,7 @@ COMMANDS = {
     "synth": ("synth", "render a synthetic articulated scene with ground truth"),
     "info": ("info", "topics, types, counts and rate of a recording"),
     "bench": ("bench", "accuracy and speed benchmark over the synthetic scenes"),
+    "batch": ("batch", "run over many recordings on a Dask cluster, with a summary"),
 }
 
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Make this checkout runnable: the system library open3d needs, a virtual environment in .venv,
-# and the package with its test extras at the exact versions of constraints.txt.
+# and the package with its test and batch extras at the exact versions of constraints.txt.
 # Idempotent: a second call only checks.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -27,6 +27,6 @@ fi
 stamp=.venv/.omip-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
     echo "omip-py setup: installing omip-py and its dependencies into .venv (a few minutes)" >&2
-    .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test]"
+    .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test,batch]"
     touch "$stamp"
 fi
