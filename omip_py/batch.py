@@ -448,7 +448,7 @@ def _cluster(distributed: Any, client: Client | None, workers: int | None) -> It
 
     cluster = distributed.LocalCluster(
         n_workers=workers or CPU_COUNT, threads_per_worker=1, processes=True,
-        dashboard_address=None, silence_logs=logging.ERROR, preload=[__name__],
+        dashboard_address=":0", silence_logs=logging.ERROR, preload=[__name__],
     )
     try:
         with distributed.Client(cluster) as local:
