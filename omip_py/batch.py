@@ -41,12 +41,16 @@ __all__ = [
     "BatchError",
     "BatchProgress",
     "BatchResult",
-    "Recording",
+    "BatchTask",
     "RunOptions",
+    "connect",
     "dask_setup",
     "find_recordings",
+    "import_distributed",
+    "is_recording",
     "run_batch",
     "run_recording",
+    "summary_csv",
 ]
 
 SUMMARY_SCHEMA = "omip-py/batch/1"
@@ -87,8 +91,8 @@ class RunOptions:
 
 
 @dataclass(frozen=True)
-class Recording:
-    """One task of a batch.
+class BatchTask:
+    """One task of a batch: a recording and where its results go.
 
     Attributes:
         input: the recording's path as given (or as found in a folder or a list file).
@@ -136,6 +140,7 @@ class BatchResult:
         rows: one summary row per recording, in the order of the recordings (see summary.json).
         out_dir: the batch's output folder.
         wall_s: seconds from the start of the batch to its summary.
+        counts: recordings by status (ok, failed, skipped).
     """
 
     rows: list[dict[str, Any]]
@@ -153,7 +158,7 @@ class BatchResult:
 # Finding the recordings
 # ---------------------------------------------------------------------------------------------
 def find_recordings(inputs: Iterable[str | Path], out_dir: str | Path,
-                    glob: str | None = None) -> list[Recording]:
+                    glob: str | None = None) -> list[BatchTask]:
     """The recordings named by ``inputs``, each with its output folder under ``out_dir``.
 
     Args:
@@ -167,7 +172,7 @@ def find_recordings(inputs: Iterable[str | Path], out_dir: str | Path,
             folder matches this pattern (``fnmatch``: ``*drawer*``, ``kitchen/*.bag``).
 
     Returns:
-        One Recording per distinct path, in the order found; output folders are named like the
+        One BatchTask per distinct path, in the order found; output folders are named like the
         default output of ``omip-py run`` (the file name without its suffix), with ``-2``,
         ``-3`` appended when names collide.
 
@@ -191,7 +196,7 @@ def find_recordings(inputs: Iterable[str | Path], out_dir: str | Path,
             k += 1
             unique = f"{name}-{k}"
         names.add(unique)
-        recordings.append(Recording(p, str(Path(out_dir) / unique)))
+        recordings.append(BatchTask(p, str(Path(out_dir) / unique)))
     return recordings
 
 
@@ -251,7 +256,7 @@ def _search(root: Path, folder: Path, glob: str | None) -> Iterator[Path]:
 # ---------------------------------------------------------------------------------------------
 # One task
 # ---------------------------------------------------------------------------------------------
-def run_recording(recording: Recording, config: Config, options: RunOptions) -> dict[str, Any]:
+def run_recording(recording: BatchTask, config: Config, options: RunOptions) -> dict[str, Any]:
     """Run one recording as ``omip-py run INPUT --out OUT`` does, on a worker.
 
     Never raises: a failure is a row with status ``failed``, the exit code of ``omip-py run``
@@ -289,7 +294,7 @@ def run_recording(recording: Recording, config: Config, options: RunOptions) -> 
     return row
 
 
-def _failed_row(recording: Recording, exit_code: int, message: str, t0: float) -> dict[str, Any]:
+def _failed_row(recording: BatchTask, exit_code: int, message: str, t0: float) -> dict[str, Any]:
     return {
         "input": recording.input, "out": recording.out, "status": "failed",
         "exit_code": exit_code, "message": message, "frames_processed": 0, "fps": None,
@@ -298,7 +303,7 @@ def _failed_row(recording: Recording, exit_code: int, message: str, t0: float) -
     }
 
 
-def _row_from_result(recording: Recording, status: str, doc: dict[str, Any]) -> dict[str, Any]:
+def _row_from_result(recording: BatchTask, status: str, doc: dict[str, Any]) -> dict[str, Any]:
     warnings = list(doc.get("warnings") or [])
     return {
         "input": recording.input, "out": recording.out, "status": status, "exit_code": 0,
@@ -485,7 +490,7 @@ def connect(address: str, timeout_s: float = 10.0) -> Client:
                          "leave out --scheduler for a local cluster") from err
 
 
-def _task_row(future: Any, recording: Recording) -> dict[str, Any]:
+def _task_row(future: Any, recording: BatchTask) -> dict[str, Any]:
     try:
         return dict(future.result())
     except Exception as err:  # the task did not run to its end: a worker died or was lost
@@ -524,7 +529,7 @@ def _previous_rows(out: Path) -> dict[str, dict[str, Any]]:
             and "input" in r}
 
 
-def _finished_result(rec: Recording, previous: dict[str, Any] | None, settings: dict[str, Any],
+def _finished_result(rec: BatchTask, previous: dict[str, Any] | None, settings: dict[str, Any],
                      digest: str) -> dict[str, Any] | None:
     """result.json of a recording an earlier batch finished with these settings, else None."""
     if (previous is None or previous.get("status") not in ("ok", "skipped")
@@ -547,7 +552,7 @@ def _finished_result(rec: Recording, previous: dict[str, Any] | None, settings: 
 class _Summary:
     """Writes summary.json and summary.csv (atomically) with the rows finished so far."""
 
-    def __init__(self, out: Path, recordings: list[Recording], settings: dict[str, Any],
+    def __init__(self, out: Path, recordings: list[BatchTask], settings: dict[str, Any],
                  digest: str) -> None:
         self.out = out
         self.recordings = recordings

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 import omip_py
-from omip_py.batch import BatchError, RunOptions, find_recordings
+from omip_py.batch import BatchError, RunOptions, connect, find_recordings
 from omip_py.cli import main
 from omip_py.config import Config
 
@@ -247,6 +247,11 @@ def test_bad_usage_exits_2(tmp_path: Path) -> None:
     code, err = _quiet_main(["batch", str(empty), "--out", str(tmp_path / "out"),
                              "--workers", "0"])
     assert code == 2 and "--workers" in err
+    code, err = _quiet_main(["batch", str(empty), "--out", str(tmp_path / "out"),
+                             "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"])
+    assert code == 2 and "--scheduler" in err
+    with pytest.raises(BatchError, match="tcp://127.0.0.1:1"):
+        connect("tcp://127.0.0.1:1", timeout_s=0.5)
 
 
 def test_inputs_are_recordings_folders_and_lists(tmp_path: Path) -> None:
