@@ -288,3 +288,19 @@ def test_inputs_are_recordings_folders_and_lists(tmp_path: Path) -> None:
     listed = find_recordings([listing, root / "office" / "drawer.bag"], out)
     assert [r.input for r in listed] == [str(tmp_path / "data/office/drawer.bag"),
                                          "/elsewhere/missing.bag"], "duplicates are dropped"
+
+
+def test_batch_takes_every_option_of_run() -> None:
+    """`[run options]` of the contract: each option of `omip-py run` reaches every recording."""
+    import argparse
+
+    from omip_py.commands import batch as batch_command
+    from omip_py.commands import run as run_command
+
+    def options(add: Any) -> set[str]:
+        parser = argparse.ArgumentParser(add_help=False)
+        add(parser)
+        return {s for a in parser._actions for s in a.option_strings}
+
+    run_only = options(run_command.add_arguments) - options(batch_command.add_arguments)
+    assert run_only <= {"--print-config"}, f"omip-py batch lacks {sorted(run_only)}"
