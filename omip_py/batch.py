@@ -22,6 +22,7 @@ import io
 import json
 import os
 import time
+import traceback
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -287,7 +288,9 @@ def run_recording(recording: BatchTask, config: Config, options: RunOptions) -> 
         return _failed_row(recording, 130, "omip-py run: interrupted; partial results (marked "
                            f"incomplete) in {out}/", t0)
     except Exception as err:  # a defect: `omip-py run` would end with this traceback
-        return _failed_row(recording, 1, f"omip-py run: {type(err).__name__}: {err}", t0)
+        row = _failed_row(recording, 1, f"omip-py run: {type(err).__name__}: {err}", t0)
+        row["traceback"] = traceback.format_exc()
+        return row
     doc = json.loads((out / "result.json").read_text())
     row = _row_from_result(recording, "ok", doc)
     row["task_s"] = round(time.perf_counter() - t0, 3)
@@ -383,14 +386,14 @@ def run_batch(
     summary = _Summary(out, recordings, settings, digest)
     counts = {"ok": 0, "failed": 0, "skipped": len(rows)}
 
+    summary.write(rows, complete=not todo)
     if not todo:  # a resumed batch that is already done starts no cluster
-        summary.write(rows, complete=True)
         if on_progress:
             on_progress(BatchProgress(len(recordings), 0, 0, len(rows), 0, 0.0))
         return BatchResult([rows[i] for i in sorted(rows)], out,
                            time.perf_counter() - t_start, counts)
     with _cluster(distributed, client, workers) as cl:
-        threads = max(1, sum(cl.nthreads().values()))
+        threads = sum(cl.nthreads().values())  # 0: a cluster whose workers have not come yet
         token = uuid.uuid4().hex[:8]
         futures = {
             cl.submit(run_recording, recordings[i], config, options, pure=False, retries=0,
@@ -406,7 +409,6 @@ def run_batch(
                                           counts["skipped"], min(left, threads),
                                           time.perf_counter() - t_submit))
 
-        summary.write(rows, complete=not futures)
         try:
             progress()
             for future in distributed.as_completed(list(futures)):

@@ -17,7 +17,14 @@ from typing import Any
 import pytest
 
 import omip_py
-from omip_py.batch import BatchError, RunOptions, connect, find_recordings
+from omip_py.batch import (
+    BatchError,
+    BatchTask,
+    RunOptions,
+    connect,
+    find_recordings,
+    run_recording,
+)
 from omip_py.cli import main
 from omip_py.config import Config
 
@@ -228,6 +235,19 @@ def test_ctrl_c_keeps_the_finished_results_and_exits_130(
     assert len(summary["recordings"]) == 1
     done = summary["recordings"][0]
     assert sorted([done["input"], *summary["pending"]]) == sorted(map(str, recordings))
+
+
+def test_a_task_never_raises(recordings: list[Path], tmp_path: Path) -> None:
+    """A missing input fails with exit code 2 and the message of run; a defect (here a setting
+    of the wrong type) with exit code 1, its exception and traceback."""
+    missing = BatchTask(str(tmp_path / "gone.bag"), str(tmp_path / "gone"))
+    row = run_recording(missing, Config(), RunOptions(plots=False))
+    assert (row["status"], row["exit_code"]) == ("failed", 2)
+    assert row["message"].startswith("omip-py run: error: ") and "gone.bag" in row["message"]
+    task = BatchTask(str(recordings[2]), str(tmp_path / "lid"))
+    row = run_recording(task, Config(), RunOptions(plots=False, max_frames="ten"))  # type: ignore[arg-type]
+    assert (row["status"], row["exit_code"]) == ("failed", 1)
+    assert "TypeError" in row["message"] and "Traceback" in row["traceback"]
 
 
 def test_missing_dask_names_the_extra(recordings: list[Path], tmp_path: Path,
