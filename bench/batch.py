@@ -5,7 +5,8 @@ Renders the scenes (or takes the recordings given), then measures, one after the
 - ``run loop``: ``omip-py run`` on each recording, one process after the other (a shell loop);
 - ``batch -w N``: ``omip-py batch --workers N`` on all of them (cluster start and stop included);
 - the Dask round trip of one task on a warm local cluster of one worker: from ``submit`` to the
-  row back, less the time the task itself took on the worker.
+  row back, less the time the task itself took on the worker; and that time against the same
+  run in the calling process (interleaved, so both see the same machine load).
 
 Prints wall times and the overhead per recording. Every command gets ``--no-plots``.
 
@@ -38,27 +39,28 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def round_trips(recordings: list[str], out: Path) -> list[float]:
-    """Seconds from submit to result less the task's own time, per task, on a warm cluster."""
-    import logging
-
-    from distributed import Client, LocalCluster
-
+def round_trips(recordings: list[str], out: Path) -> tuple[list[float], list[float]]:
+    """Per recording, on a warm local cluster of one worker and in this process, interleaved:
+    the Dask overhead (submit to result, less the task's time on the worker) and the ratio of the
+    task's time on the worker to the same run in this process."""
     from omip_py.batch import RunOptions, find_recordings, run_recording
     from omip_py.config import Config
 
     tasks = find_recordings(recordings, out)
+    local = find_recordings(recordings, out / "local")
     options = RunOptions(plots=False)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
+    from omip_py.batch import _cluster, import_distributed
+
+    with _cluster(import_distributed(), None, 1) as client:
         client.submit(run_recording, tasks[0], Config(), options, pure=False).result()  # warm
-        overheads = []
-        for task in tasks:
+        run_recording(local[0], Config(), options)
+        overheads, ratios = [], []
+        for task, here in zip(tasks, local, strict=True):
             t0 = time.perf_counter()
             row = client.submit(run_recording, task, Config(), options, pure=False).result()
             overheads.append(time.perf_counter() - t0 - row["task_s"])
-    return overheads
+            ratios.append(row["task_s"] / run_recording(here, Config(), options)["task_s"])
+    return overheads, ratios
 
 
 def main() -> None:
@@ -100,9 +102,10 @@ def main() -> None:
         tasks = sum(r["task_s"] or 0 for r in rows)
         print(f"batch -w {workers}    {wall:7.1f} s   ({ok}/{n} ok; tasks {tasks:.1f} s on the "
               f"workers; speed-up {sum(loop) / wall:.2f} against the loop)")
-    trips = round_trips(recordings, tmp / "trips")
+    trips, ratios = round_trips(recordings, tmp / "trips")
     print(f"Dask round trip of a task, warm cluster: median {statistics.median(trips) * 1e3:.0f} ms"
-          f" (min {min(trips) * 1e3:.0f}, max {max(trips) * 1e3:.0f})")
+          f" (min {min(trips) * 1e3:.0f}, max {max(trips) * 1e3:.0f}); a task on the worker takes "
+          f"{statistics.median(ratios):.2f} x the same run in this process (median)")
     print(f"(outputs in {tmp})")
 
 

@@ -451,12 +451,19 @@ def _cluster(distributed: Any, client: Client | None, workers: int | None) -> It
         return
     import logging
 
+    import dask
     from dask.system import CPU_COUNT
 
-    cluster = distributed.LocalCluster(
-        n_workers=workers or CPU_COUNT, threads_per_worker=1, processes=True,
-        dashboard_address=":0", silence_logs=logging.ERROR, preload=[__name__],
-    )
+    # Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which hands every freed
+    # image buffer back to the system: runs took 1.3 to 1.7 times as long as in a plain process
+    # (bench/batch.py). The thread limits it also sets are kept.
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = distributed.LocalCluster(
+            n_workers=workers or CPU_COUNT, threads_per_worker=1, processes=True,
+            dashboard_address=":0", silence_logs=logging.ERROR, preload=[__name__],
+        )
     try:
         with distributed.Client(cluster) as local:
             yield local
