@@ -25,7 +25,8 @@ import numpy as np
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
 from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
-from omip_py.levels.features_density import cull_over_dense, depth_normalised, rank_candidates
+from omip_py.levels.features_allocation import Grid, allocate, cell_of, corner_candidates
+from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
@@ -85,6 +86,7 @@ class FeatureTracker:
         self._pixels = np.zeros((0, 2), np.float32)
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
+        self._attention: np.ndarray | None = None
 
     # ------------------------------------------------------------------------------------------
     def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
@@ -113,6 +115,8 @@ class FeatureTracker:
             keep, pixels, points, off = self._track(grey, frame, mask, prediction)
         ids = prev_ids[keep]
         ages = self._ages[keep] + 1
+        grid = self._grid(grey.shape)
+        self._update_attention(grid, pixels, off, ids, prediction)
 
         max_cull = int(math.floor(c.max_cull_fraction * c.max_features))
         dense_keep = cull_over_dense(
@@ -122,6 +126,8 @@ class FeatureTracker:
             c.density_threshold_factor,
             max_cull,
         )
+        # Where motion shows, the extra features are wanted, however dense.
+        dense_keep |= self._attended()[cell_of(grid, pixels)]
         ids, pixels, points, ages, off = (
             ids[dense_keep],
             pixels[dense_keep],
@@ -302,6 +308,31 @@ class FeatureTracker:
             candidate[cand[~ok_back]] = False
         return candidate, found[candidate], points[candidate], off[candidate]
 
+    def _grid(self, shape: tuple[int, int]) -> Grid:
+        c = self.config
+        return Grid(shape[0], shape[1], c.grid_rows, c.grid_columns)
+
+    def _update_attention(
+        self, grid: Grid, pixels: np.ndarray, off: np.ndarray, ids: np.ndarray,
+        prediction: FeaturePrediction | None,
+    ) -> None:
+        """Fold this frame's motion evidence into the per-cell attention (decaying counts): the
+        features found off their prediction, and those level 2 names as moving against the
+        static body."""
+        c = self.config
+        evidence = off.copy()
+        if prediction is not None and prediction.moving_ids.size:
+            evidence |= np.isin(ids, prediction.moving_ids)
+        counts = np.bincount(cell_of(grid, pixels[evidence]), minlength=grid.n_cells)
+        if self._attention is None or self._attention.size != grid.n_cells:
+            self._attention = np.zeros(grid.n_cells)
+        self._attention = c.attention_decay * self._attention + counts
+
+    def _attended(self) -> np.ndarray:
+        """Cells (n_cells,) bool where motion shows."""
+        assert self._attention is not None
+        return self._attention >= self.config.attention_min_evidence
+
     def _detect(
         self,
         grey: np.ndarray,
@@ -311,12 +342,33 @@ class FeatureTracker:
         pixels: np.ndarray,
         points: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """New features topping up to ``max_features``: pixels (M, 2) and 3D points (M, 3)."""
+        """New features: each cell topped up to its quota, attended cells above the budget.
+
+        Returns:
+            pixels (M, 2) and 3D points (M, 3) of the new features.
+        """
         c = self.config
-        free = c.max_features - pixels.shape[0]
+        grid = self._grid(mask.shape)
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
+        area = grid.cell_area(mask)
+        if area.sum() <= 0:
+            return empty
+        attended = self._attended()
+        quota = c.max_features * area / area.sum()
+        quota = np.where(attended, c.attention_factor * quota, quota)
+        extra = int(math.floor(c.attention_extra_fraction * c.max_features)) if attended.any() else 0
+        budget = c.max_features + extra - pixels.shape[0]
+        existing = np.bincount(cell_of(grid, pixels), minlength=grid.n_cells).astype(float)
+        wanted = float(np.ceil(np.maximum(quota - existing, 0.0)).sum())
         min_free = max(1, int(math.ceil(c.detect_min_free_fraction * c.max_features)))
-        if free <= 0 or (free < min_free and pixels.shape[0] > 0):
+        attention_wants = bool(np.any(attended & (existing < quota - 1.0)))
+        if budget <= 0 or (
+            pixels.shape[0] > 0
+            and c.max_features - pixels.shape[0] < min_free
+            and not attention_wants
+        ):
+            return empty
+        if wanted <= 0 and pixels.shape[0] >= c.max_features:
             return empty
         det_mask = mask
         if c.detect_margin_px > 0:
@@ -338,25 +390,24 @@ class FeatureTracker:
             d = int(math.ceil(c.min_distance_px))
             taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
             det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
-        corners = cv2.goodFeaturesToTrack(
-            grey,
-            maxCorners=0,  # all: strength order would fill every slot on the busiest texture
-            qualityLevel=c.quality_level,
-            minDistance=c.min_distance_px,
-            mask=det_mask,
-            blockSize=c.block_size,
+        corners, _ = corner_candidates(
+            grey, mask, det_mask, grid, c.quality_level, c.min_corner_eigen,
+            c.min_distance_px, c.block_size,
         )
-        if corners is None:
+        if corners.shape[0] == 0:
             return empty
-        corners = corners.reshape(-1, 2).astype(np.float32)
         z, ok = robust_depth(depth, corners, c)
         corners, z = corners[ok], z[ok]
         cand_points = intrinsics.backproject(corners, z)
-        order = rank_candidates(
+        counts, eligible = existing_counts(
             self._density_space(points),
             self._density_space(cand_points),
             c.density_radius_m,
             c.density_threshold_factor,
-        )[:free]
-        order = np.sort(order)  # keep corner-strength order among the chosen
-        return corners[order], cand_points[order]
+        )
+        # Least dense first; among equals the candidates' order (strongest first).
+        chosen = allocate(
+            cell_of(grid, corners), counts, eligible, quota, existing,
+            min(budget, max(int(wanted), c.max_features - pixels.shape[0])),
+        )
+        return corners[chosen], cand_points[chosen]

@@ -3,7 +3,8 @@
 The density of a point is its neighbour count within a sphere of radius r around it (eq. 12, the
 point itself included). A point is over-dense when its count exceeds ceil(f / N * sum of counts),
 f = 2 in the paper (twice the mean count). Over-dense features are culled, and new features are
-taken from the candidates in the least dense regions.
+taken from the candidates in the least dense regions -- dense as measured against the existing
+features, never among the candidates themselves (``existing_counts``).
 
 ``depth_normalised`` maps camera-frame points to (x/z, y/z, ln z): a sphere of radius r there is,
 to first order, a sphere of radius r * z around a point at depth z -- a radius that grows with
@@ -23,7 +24,7 @@ __all__ = [
     "depth_normalised",
     "neighbour_pairs",
     "cull_over_dense",
-    "rank_candidates",
+    "existing_counts",
 ]
 
 
@@ -98,14 +99,16 @@ def cull_over_dense(
     return keep
 
 
-def rank_candidates(
+def existing_counts(
     existing: np.ndarray, candidates: np.ndarray, radius: float, factor: float
-) -> np.ndarray:
-    """Candidates in order of increasing density, over-dense ones left out.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Density of candidates measured against the existing features only.
 
-    A candidate's density counts the existing features and the other candidates within
-    ``radius``; ties keep the candidates' own order (corner strength). The threshold is taken over
-    the counts of existing features and candidates together.
+    A candidate's count is the number of existing features within ``radius`` of it, plus one
+    (itself, as in eq. 12). A candidate is over-dense when that count exceeds the threshold of the
+    existing features' own counts, ceil(factor / N * sum of counts); with no existing feature
+    nothing is over-dense. The candidates are not counted against each other: a finely textured
+    front has many corners close together, and counting them would fill it last.
 
     Args:
         existing: (M, 3) positions of the features alive.
@@ -114,14 +117,13 @@ def rank_candidates(
         factor: threshold factor f.
 
     Returns:
-        (K',) indices into ``candidates``, least dense first.
+        counts (K,) and eligible (K,) bool (not over-dense).
     """
     k = candidates.shape[0]
-    if k == 0:
-        return np.zeros(0, np.int64)
     existing = existing.reshape(-1, 3)
-    _, counts = neighbour_pairs(np.concatenate([existing, candidates], axis=0), radius)
-    thresh = density_threshold(counts, factor)
-    cand_counts = counts[existing.shape[0] :]
-    order = np.argsort(cand_counts, kind="stable")
-    return order[cand_counts[order] <= thresh]
+    if k == 0 or existing.shape[0] == 0:
+        return np.ones(k, np.int64), np.ones(k, bool)
+    tree = cKDTree(existing)
+    counts = 1 + tree.query_ball_point(candidates, radius, return_length=True).astype(np.int64)
+    _, own = neighbour_pairs(existing, radius)
+    return counts, counts <= density_threshold(own, factor)

@@ -52,18 +52,48 @@ class FeaturesConfig:
     never below this many standard deviations of their difference (sqrt(2) sigma_z; 4 cm up to
     about 2.5 m with the default noise model, 10 cm at 4 m)."""
 
-    # Detection (Shi-Tomasi, cv2.goodFeaturesToTrack)
+    # Detection (Shi-Tomasi corners, allocated per image cell)
+    grid_columns: int = 8
+    """Detection cuts the image into ``grid_columns`` x ``grid_rows`` cells. Coverage comes first:
+    every cell's quota of ``max_features`` is its share of the trackable (valid-depth) area, and
+    each frame tops up first the cells furthest under their quota, so that every textured surface
+    in view gets its share whatever the texture elsewhere (a plain ``goodFeaturesToTrack`` over
+    the whole image gives the busiest texture every slot). Slots that bare cells cannot use go to
+    the cells with texture."""
+    grid_rows: int = 6
+    """See ``grid_columns``."""
     quality_level: float = 0.01
-    """Shi-Tomasi quality level: corners weaker than this fraction of the strongest are ignored."""
+    """Shi-Tomasi quality level, relative to the CELL: a corner weaker than this fraction of the
+    strongest corner on its cell's trackable pixels is ignored, so that a weakly textured door
+    beside a busy wall still gets corners."""
+    min_corner_eigen: float = 4e-4
+    """Absolute floor of a corner's strength (OpenCV's normalised minimum eigenvalue of the
+    structure tensor, ``cv2.cornerMinEigenVal``), so that a bare cell's sensor noise is not taken
+    for texture: grey-level noise of sigma 3 on a flat 640x480 image peaks at 3.3e-4 (2e-4 at
+    its 99.9th percentile); a full-contrast texture's corners reach 0.02-0.06."""
     min_distance_px: float = 8.0
-    """Minimum pixel distance between features, new ones and existing ones alike. Every corner
-    above the quality level is a candidate; the density policy picks among them, so weakly
-    textured surfaces (a plain door in front of a busy wall) still get their share."""
+    """Minimum pixel distance between features, new ones and existing ones alike."""
     block_size: int = 5
     """Shi-Tomasi block size (pixels) of the structure tensor."""
     detect_min_free_fraction: float = 0.02
     """Detection runs only when at least this fraction of max_features (and at least one slot) is
-    free: it saves the corner detector, the costliest step, on frames that lost almost nothing."""
+    free, or a cell where motion shows is under its quota: it saves the corner detector, the
+    costliest step, on frames that lost almost nothing."""
+
+    # Attention to motion
+    attention_factor: float = 3.0
+    """A cell where motion shows has this many times its usual quota, so that a part that starts
+    to move soon carries the features a body needs (``rigid_bodies.min_features``) even when it
+    covers only a few percent of the image."""
+    attention_extra_fraction: float = 0.3
+    """While motion shows, up to this fraction of ``max_features`` more features may be alive (the
+    attended cells' extra quota goes above the budget); they are not culled for density there."""
+    attention_min_evidence: float = 2.0
+    """A cell is attended while its motion evidence reaches this: the features found off their
+    prediction there (and those level 2 names as moving against the static body), counted with
+    ``attention_decay``. Two, so that one stray track does not draw features."""
+    attention_decay: float = 0.8
+    """Per-frame decay of a cell's motion evidence (0.8: about five frames of memory)."""
 
     # Tracking (pyramidal Lucas-Kanade, cv2.calcOpticalFlowPyrLK)
     lk_window_px: int = 15
@@ -148,7 +178,12 @@ class FeaturesConfig:
     of the image at half the background's depth)."""
     density_threshold_factor: float = 2.0
     """A feature is over-dense when its neighbour count exceeds ceil(factor / N * sum of counts);
-    the paper's threshold is factor 2."""
+    the paper's threshold is factor 2. Over-dense features are culled (``max_cull_fraction``); a
+    candidate corner is over-dense, and never taken, when its count of EXISTING features exceeds
+    the same threshold, and within a cell the candidates with the fewest existing neighbours are
+    taken first. Candidates are never counted against each other: that would fill the finely
+    textured, fronto-parallel fronts users point the camera at last (measured on a wardrobe door
+    covering 14.5 % of the image: 3 of 300 features, against 156 for plain Shi-Tomasi)."""
     max_cull_fraction: float = 0.02
     """At most this fraction of max_features is culled for density per frame, so that level 2
     never loses a large share of its support at once."""

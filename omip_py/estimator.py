@@ -110,11 +110,14 @@ class FeaturePrediction:
         ids: feature ids (N,) int64.
         points: predicted 3D positions (N, 3) in the camera frame of the predicted frame.
         covariances: their covariances (N, 3, 3).
+        moving_ids: ids (M,) of features that level 2 sees moving against the static body
+            (freed from it and not yet in a moving body): where level 1 pays attention.
     """
 
     ids: np.ndarray
     points: np.ndarray
     covariances: np.ndarray
+    moving_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @staticmethod
     def empty() -> FeaturePrediction:

@@ -1,0 +1,147 @@
+"""Where level 1 places new features: corner candidates per image cell, and each cell's quota.
+
+Coverage comes first. The image is cut into a grid of cells; every cell's quota of the feature
+budget is its share of the trackable (valid-depth) area, and its corner threshold is relative to
+its own strongest corner, so that a weakly textured surface beside a busy one still gets corners.
+Cells where motion shows get a raised quota (``attention``), above the budget if need be, so that a
+part that starts to move soon carries enough features to become a body.
+
+Within a cell the candidates are taken least dense first, density being the count of EXISTING
+features around a candidate (AVPED section 3.6, ``features_density.existing_counts``): ranking
+candidates by their density among themselves would fill finely textured, fronto-parallel fronts
+last, since their many corners crowd each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["Grid", "corner_candidates", "cell_of", "allocate"]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid of ``rows`` x ``columns`` cells over an image of ``height`` x ``width`` pixels."""
+
+    height: int
+    width: int
+    rows: int
+    columns: int
+
+    @property
+    def n_cells(self) -> int:
+        return self.rows * self.columns
+
+    def cell_area(self, mask: np.ndarray) -> np.ndarray:
+        """Pixels (n_cells,) of ``mask`` (H, W, non-zero = counted) in each cell."""
+        return self._cell_reduce((mask > 0).astype(np.float32), np.add)
+
+    def cell_max(self, values: np.ndarray) -> np.ndarray:
+        """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell."""
+        return self._cell_reduce(values, np.maximum)
+
+    def _cell_reduce(self, values: np.ndarray, op: np.ufunc) -> np.ndarray:
+        rows = np.linspace(0, self.height, self.rows + 1).astype(np.int64)
+        cols = np.linspace(0, self.width, self.columns + 1).astype(np.int64)
+        by_row = op.reduceat(values, rows[:-1], axis=0)
+        return op.reduceat(by_row, cols[:-1], axis=1).reshape(-1)
+
+
+def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:
+    """Cell index (N,) of pixels (N, 2) (u, v); row-major, clipped to the image."""
+    r = np.clip((pixels[:, 1] * grid.rows / grid.height).astype(np.int64), 0, grid.rows - 1)
+    c = np.clip((pixels[:, 0] * grid.columns / grid.width).astype(np.int64), 0, grid.columns - 1)
+    return r * grid.columns + c
+
+
+def corner_candidates(
+    grey: np.ndarray,
+    trackable: np.ndarray,
+    detect: np.ndarray,
+    grid: Grid,
+    quality_level: float,
+    min_eigen: float,
+    min_distance_px: float,
+    block_size: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Shi-Tomasi corners whose strength passes their cell's threshold.
+
+    A corner is a pixel whose minimum structure-tensor eigenvalue is the largest within a square
+    of half side ``ceil(min_distance_px)`` (so that corners keep that distance from each other),
+    at least ``quality_level`` times the strongest eigenvalue on the trackable pixels of its cell
+    and at least ``min_eigen`` (so that image noise on a bare surface is not taken for texture).
+
+    Args:
+        grey: (H, W) uint8 image.
+        trackable: (H, W) uint8 mask of the pixels a feature may live on (cell maxima over it).
+        detect: (H, W) uint8 mask of the pixels where new corners may be placed.
+        grid: the cells.
+        quality_level: threshold relative to the cell's strongest corner.
+        min_eigen: absolute threshold (OpenCV's normalised minimum eigenvalue).
+        min_distance_px: least distance between two candidates.
+        block_size: structure-tensor window (pixels).
+
+    Returns:
+        pixels (K, 2) float32 and strengths (K,) float32, strongest first.
+    """
+    eig = cv2.cornerMinEigenVal(grey, block_size, 3)
+    on_mask = np.where(trackable > 0, eig, np.float32(0.0)).astype(np.float32)
+    thresh = np.maximum(quality_level * grid.cell_max(on_mask), min_eigen)
+    d = int(np.ceil(min_distance_px))
+    peak = cv2.dilate(eig, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
+    is_peak = (eig >= peak) & (detect > 0)
+    v, u = np.nonzero(is_peak)
+    pixels = np.stack([u, v], axis=1).astype(np.float32)
+    strength = eig[v, u]
+    keep = strength >= thresh[cell_of(grid, pixels)]
+    pixels, strength = pixels[keep], strength[keep]
+    order = np.argsort(-strength, kind="stable")
+    return pixels[order], strength[order]
+
+
+def allocate(
+    cells: np.ndarray,
+    priority: np.ndarray,
+    eligible: np.ndarray,
+    quota: np.ndarray,
+    existing: np.ndarray,
+    budget: int,
+) -> np.ndarray:
+    """Which candidates to take: each cell up to its quota, the emptiest cells first.
+
+    Candidates are ranked within their cell by ``priority`` (lower first). Pass one takes, round by
+    round, the next candidate of every cell still under its quota, cells least filled (existing
+    over quota) first in a round; pass two spends what is left of the budget the same way over the
+    remaining candidates of all cells, so that slots a bare cell cannot use go where texture is.
+
+    Args:
+        cells: cell index (K,) of each candidate.
+        priority: (K,) rank key within a cell, lower first (ties: candidate order).
+        eligible: (K,) bool, False for candidates never to take (over-dense).
+        quota: features (n_cells,) each cell should hold (float).
+        existing: features (n_cells,) each cell holds.
+        budget: most candidates taken.
+
+    Returns:
+        Indices (M,) into the candidates, in the order they were taken.
+    """
+    k = cells.size
+    if k == 0 or budget <= 0:
+        return np.zeros(0, np.int64)
+    idx = np.flatnonzero(eligible)
+    if idx.size == 0:
+        return np.zeros(0, np.int64)
+    order = idx[np.lexsort((idx, priority[idx], cells[idx]))]
+    c = cells[order]
+    start = np.searchsorted(c, c, side="left")
+    rank = np.arange(order.size) - start  # 0 for each cell's best candidate
+    fill = existing / np.maximum(quota, 1e-9)
+    deficit = np.ceil(np.maximum(quota - existing, 0.0)).astype(np.int64)
+    first = rank < deficit[c]
+    key_rank = np.where(first, rank, rank - deficit[c])
+    # pass (0, 1), round, emptiest cell first
+    taken = order[np.lexsort((fill[c], key_rank, ~first))]
+    return taken[:budget]
