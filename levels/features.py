@@ -11,8 +11,11 @@ Each frame, ``FeatureTracker.correct``:
    flagged ``off_prediction`` (a part starting to move keeps its features this way); a guided
    track that passed its checks outside the gate is kept, flagged, when the re-track fails;
 3. checks every surviving track backwards in a third LK call (forward-backward error);
-4. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
-   existing features, least dense regions in 3D first (``features_density``).
+4. culls over-dense features and tops up every image cell to its quota of ``max_features`` with
+   Shi-Tomasi corners away from existing features, the threshold relative to the cell's strongest
+   corner, least dense (against the existing features, in 3D) first (``features_allocation``,
+   ``features_density``); cells where motion shows (features off their prediction, or named by
+   level 2 as moving against the static body) get a raised quota, above the budget if need be.
 """
 
 from __future__ import annotations
@@ -51,6 +54,12 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("quality_level must be in (0, 1)")
     if config.depth_min_m >= config.depth_max_m:
         problems.append("depth_min_m must be below depth_max_m")
+    if config.grid_columns < 1 or config.grid_rows < 1:
+        problems.append("grid_columns and grid_rows must be >= 1")
+    if config.attention_factor < 1 or config.attention_extra_fraction < 0:
+        problems.append("attention_factor must be >= 1 and attention_extra_fraction >= 0")
+    if not 0 <= config.attention_decay < 1:
+        problems.append("attention_decay must be in [0, 1)")
     if problems:
         raise ConfigError("[features] " + "; ".join(problems))
 
@@ -86,7 +95,7 @@ class FeatureTracker:
         self._pixels = np.zeros((0, 2), np.float32)
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
-        self._attention: np.ndarray | None = None
+        self._evidence = np.zeros(0)
 
     # ------------------------------------------------------------------------------------------
     def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
@@ -115,8 +124,8 @@ class FeatureTracker:
             keep, pixels, points, off = self._track(grey, frame, mask, prediction)
         ids = prev_ids[keep]
         ages = self._ages[keep] + 1
-        grid = self._grid(grey.shape)
-        self._update_attention(grid, pixels, off, ids, prediction)
+        evidence = self._motion_evidence(keep, off, ids, prediction)
+        attention = self._attention_mask(mask, pixels[evidence >= c.attention_min_evidence])
 
         max_cull = int(math.floor(c.max_cull_fraction * c.max_features))
         dense_keep = cull_over_dense(
@@ -127,16 +136,19 @@ class FeatureTracker:
             max_cull,
         )
         # Where motion shows, the extra features are wanted, however dense.
-        dense_keep |= self._attended()[cell_of(grid, pixels)]
-        ids, pixels, points, ages, off = (
+        dense_keep |= _at(attention, pixels) > 0
+        ids, pixels, points, ages, off, evidence = (
             ids[dense_keep],
             pixels[dense_keep],
             points[dense_keep],
             ages[dense_keep],
             off[dense_keep],
+            evidence[dense_keep],
         )
 
-        new_pixels, new_points = self._detect(grey, frame.depth, mask, intr, pixels, points)
+        new_pixels, new_points = self._detect(
+            grey, frame.depth, mask, attention, intr, pixels, points
+        )
         new_ids = np.arange(self._next_id, self._next_id + new_pixels.shape[0], dtype=np.int64)
         self._next_id += new_ids.size
 
@@ -151,6 +163,7 @@ class FeatureTracker:
         self._grey = grey
         self._shape = grey.shape
         self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
+        self._evidence = np.concatenate([evidence, np.zeros(new_ids.size)])
         return FeatureSet(
             frame_index=frame.index,
             stamp=frame.stamp,
@@ -312,63 +325,74 @@ class FeatureTracker:
         c = self.config
         return Grid(shape[0], shape[1], c.grid_rows, c.grid_columns)
 
-    def _update_attention(
-        self, grid: Grid, pixels: np.ndarray, off: np.ndarray, ids: np.ndarray,
+    def _motion_evidence(
+        self,
+        keep: np.ndarray,
+        off: np.ndarray,
+        ids: np.ndarray,
         prediction: FeaturePrediction | None,
-    ) -> None:
-        """Fold this frame's motion evidence into the per-cell attention (decaying counts): the
-        features found off their prediction, and those level 2 names as moving against the
-        static body."""
-        c = self.config
-        evidence = off.copy()
+    ) -> np.ndarray:
+        """Each kept feature's motion evidence (K,): a decaying count of the frames in which it
+        was found off its prediction or named by level 2 as moving against the static body."""
+        hit = off.astype(float)
         if prediction is not None and prediction.moving_ids.size:
-            evidence |= np.isin(ids, prediction.moving_ids)
-        counts = np.bincount(cell_of(grid, pixels[evidence]), minlength=grid.n_cells)
-        if self._attention is None or self._attention.size != grid.n_cells:
-            self._attention = np.zeros(grid.n_cells)
-        self._attention = c.attention_decay * self._attention + counts
+            hit = np.maximum(hit, np.isin(ids, prediction.moving_ids))
+        return self.config.attention_decay * self._evidence[keep] + hit
 
-    def _attended(self) -> np.ndarray:
-        """Cells (n_cells,) bool where motion shows."""
-        assert self._attention is not None
-        return self._attention >= self.config.attention_min_evidence
+    def _attention_mask(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Trackable pixels (H, W) uint8 within ``attention_radius`` of features where motion
+        shows (pixels (N, 2)); all zero when there are none."""
+        out = np.zeros_like(mask)
+        if pixels.shape[0] == 0:
+            return out
+        h, w = mask.shape
+        cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+        rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+        out[rows, cols] = 255
+        r = max(1, int(round(self.config.attention_radius * w)))
+        out = cv2.dilate(out, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        return cv2.bitwise_and(out, mask)
 
     def _detect(
         self,
         grey: np.ndarray,
         depth: np.ndarray,
         mask: np.ndarray,
+        attention: np.ndarray,
         intrinsics: CameraIntrinsics,
         pixels: np.ndarray,
         points: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """New features: each cell topped up to its quota, attended cells above the budget.
+        """New features: every cell topped up to its quota, where motion shows above the budget.
+
+        The attended pixels of a cell (``attention``) count as a cell of their own whose quota is
+        ``attention_factor`` times their share of the budget.
 
         Returns:
             pixels (M, 2) and 3D points (M, 3) of the new features.
         """
         c = self.config
         grid = self._grid(mask.shape)
+        n = grid.n_cells
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
         area = grid.cell_area(mask)
         if area.sum() <= 0:
             return empty
-        attended = self._attended()
-        quota = c.max_features * area / area.sum()
-        quota = np.where(attended, c.attention_factor * quota, quota)
-        extra = int(math.floor(c.attention_extra_fraction * c.max_features)) if attended.any() else 0
+        att_area = grid.cell_area(attention)
+        share = c.max_features / area.sum()
+        quota = np.concatenate([share * (area - att_area), c.attention_factor * share * att_area])
+        attended = bool(att_area.sum() > 0)
+        extra = int(math.floor(c.attention_extra_fraction * c.max_features)) if attended else 0
         budget = c.max_features + extra - pixels.shape[0]
-        existing = np.bincount(cell_of(grid, pixels), minlength=grid.n_cells).astype(float)
-        wanted = float(np.ceil(np.maximum(quota - existing, 0.0)).sum())
+
+        def virtual_cell(px: np.ndarray) -> np.ndarray:
+            return cell_of(grid, px) + n * (_at(attention, px) > 0)
+
+        existing = np.bincount(virtual_cell(pixels), minlength=2 * n).astype(float)
+        wanted = int(np.floor(np.maximum(quota[n:] - existing[n:], 0.0).sum()))
         min_free = max(1, int(math.ceil(c.detect_min_free_fraction * c.max_features)))
-        attention_wants = bool(np.any(attended & (existing < quota - 1.0)))
-        if budget <= 0 or (
-            pixels.shape[0] > 0
-            and c.max_features - pixels.shape[0] < min_free
-            and not attention_wants
-        ):
-            return empty
-        if wanted <= 0 and pixels.shape[0] >= c.max_features:
+        free = max(c.max_features - pixels.shape[0], 0)
+        if budget <= 0 or (pixels.shape[0] > 0 and free < min_free and wanted < 1):
             return empty
         det_mask = mask
         if c.detect_margin_px > 0:
@@ -405,9 +429,20 @@ class FeatureTracker:
             c.density_radius_m,
             c.density_threshold_factor,
         )
+        cells = virtual_cell(corners)
+        # Where motion shows, density is what is wanted: no candidate there is over-dense.
+        eligible |= cells >= n
         # Least dense first; among equals the candidates' order (strongest first).
         chosen = allocate(
-            cell_of(grid, corners), counts, eligible, quota, existing,
-            min(budget, max(int(wanted), c.max_features - pixels.shape[0])),
+            cells, counts, eligible, quota, existing,
+            min(budget, free + wanted),
         )
         return corners[chosen], cand_points[chosen]
+
+
+def _at(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Values (N,) of an image (H, W) at pixels (N, 2), rounded and clipped to the image."""
+    h, w = image.shape
+    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    return image[rows, cols]

@@ -69,10 +69,10 @@ def corner_candidates(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Shi-Tomasi corners whose strength passes their cell's threshold.
 
-    A corner is a pixel whose minimum structure-tensor eigenvalue is the largest within a square
-    of half side ``ceil(min_distance_px)`` (so that corners keep that distance from each other),
-    at least ``quality_level`` times the strongest eigenvalue on the trackable pixels of its cell
-    and at least ``min_eigen`` (so that image noise on a bare surface is not taken for texture).
+    The threshold of a cell is ``quality_level`` times the strongest minimum eigenvalue of the
+    structure tensor on its trackable pixels, and never below ``min_eigen`` (so that image noise
+    on a bare surface is not taken for texture). Corners keep ``min_distance_px`` from each other
+    (``cv2.goodFeaturesToTrack``'s greedy rule, strongest first).
 
     Args:
         grey: (H, W) uint8 image.
@@ -87,19 +87,32 @@ def corner_candidates(
     Returns:
         pixels (K, 2) float32 and strengths (K,) float32, strongest first.
     """
+    empty = np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
     eig = cv2.cornerMinEigenVal(grey, block_size, 3)
     on_mask = np.where(trackable > 0, eig, np.float32(0.0)).astype(np.float32)
-    thresh = np.maximum(quality_level * grid.cell_max(on_mask), min_eigen)
-    d = int(np.ceil(min_distance_px))
-    peak = cv2.dilate(eig, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
-    is_peak = (eig >= peak) & (detect > 0)
-    v, u = np.nonzero(is_peak)
-    pixels = np.stack([u, v], axis=1).astype(np.float32)
-    strength = eig[v, u]
+    cell_max = grid.cell_max(on_mask)
+    thresh = np.maximum(quality_level * cell_max, min_eigen)
+    top = float(cell_max.max())
+    if top <= min_eigen:
+        return empty
+    corners = cv2.goodFeaturesToTrack(
+        grey,
+        maxCorners=0,
+        # The weakest threshold of any cell, relative to the image's strongest corner (the
+        # detector's own quality level is relative to the whole image).
+        qualityLevel=min(max(float(thresh.min()) / top, 1e-6), 1.0),
+        minDistance=min_distance_px,
+        mask=detect,
+        blockSize=block_size,
+    )
+    if corners is None:
+        return empty
+    pixels = corners.reshape(-1, 2).astype(np.float32)
+    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, grid.width - 1)
+    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, grid.height - 1)
+    strength = eig[rows, cols]
     keep = strength >= thresh[cell_of(grid, pixels)]
-    pixels, strength = pixels[keep], strength[keep]
-    order = np.argsort(-strength, kind="stable")
-    return pixels[order], strength[order]
+    return pixels[keep], strength[keep]
 
 
 def allocate(
@@ -110,38 +123,34 @@ def allocate(
     existing: np.ndarray,
     budget: int,
 ) -> np.ndarray:
-    """Which candidates to take: each cell up to its quota, the emptiest cells first.
+    """Which candidates to take: the cells least filled against their quota first.
 
-    Candidates are ranked within their cell by ``priority`` (lower first). Pass one takes, round by
-    round, the next candidate of every cell still under its quota, cells least filled (existing
-    over quota) first in a round; pass two spends what is left of the budget the same way over the
-    remaining candidates of all cells, so that slots a bare cell cannot use go where texture is.
+    Candidates are ranked within their cell by ``priority`` (lower first); taking the candidate of
+    rank r in a cell brings the cell to the fill level (existing + r + 1) / quota, and candidates
+    are taken in order of that level (water filling). Every cell under its quota is filled before
+    any goes over, cells of every size alike; slots that a bare cell cannot use go to the cells
+    with texture, evenly over their quotas.
 
     Args:
         cells: cell index (K,) of each candidate.
         priority: (K,) rank key within a cell, lower first (ties: candidate order).
         eligible: (K,) bool, False for candidates never to take (over-dense).
-        quota: features (n_cells,) each cell should hold (float).
-        existing: features (n_cells,) each cell holds.
+        quota: features (C,) each cell should hold (float, >= 0).
+        existing: features (C,) each cell holds.
         budget: most candidates taken.
 
     Returns:
         Indices (M,) into the candidates, in the order they were taken.
     """
-    k = cells.size
-    if k == 0 or budget <= 0:
-        return np.zeros(0, np.int64)
     idx = np.flatnonzero(eligible)
-    if idx.size == 0:
+    if idx.size == 0 or budget <= 0:
         return np.zeros(0, np.int64)
     order = idx[np.lexsort((idx, priority[idx], cells[idx]))]
     c = cells[order]
-    start = np.searchsorted(c, c, side="left")
-    rank = np.arange(order.size) - start  # 0 for each cell's best candidate
-    fill = existing / np.maximum(quota, 1e-9)
-    deficit = np.ceil(np.maximum(quota - existing, 0.0)).astype(np.int64)
-    first = rank < deficit[c]
-    key_rank = np.where(first, rank, rank - deficit[c])
-    # pass (0, 1), round, emptiest cell first
-    taken = order[np.lexsort((fill[c], key_rank, ~first))]
-    return taken[:budget]
+    rank = np.arange(order.size) - np.searchsorted(c, c, side="left")
+    with np.errstate(divide="ignore"):
+        level = (existing[c] + rank + 1.0) / quota[c]
+    keep = np.isfinite(level)
+    order, level = order[keep], level[keep]
+    # Equal levels (cells of equal quota): the least dense, then the strongest candidate first.
+    return order[np.lexsort((order, priority[order], level))][:budget]

@@ -23,6 +23,7 @@ winning hypothesis of each body, in the camera frame predicted for that frame.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -755,11 +756,26 @@ class RigidBodyLevel:
             out_ids.append(members.ids)
             out_pts.append(se3.transform_points(T, members.points_b))
             out_cov.append(Rk @ S_c0 @ Rk.T)
+        moving = self._moving_free(last_ids)
         if not out_ids:
-            return FeaturePrediction.empty()
+            return dataclasses.replace(FeaturePrediction.empty(), moving_ids=moving)
         return FeaturePrediction(
-            np.concatenate(out_ids), np.concatenate(out_pts), np.concatenate(out_cov)
+            np.concatenate(out_ids), np.concatenate(out_pts), np.concatenate(out_cov), moving
         )
+
+    def _moving_free(self, ids: np.ndarray) -> np.ndarray:
+        """The free features among ``ids`` that left the static body in the last
+        ``assign_max_window`` frames: a part that started to move and has no body yet."""
+        if self._frame is None:
+            return np.zeros(0, np.int64)
+        since = self._frame - self.config.assign_max_window
+        free = ids[~np.isin(ids, self._assigned_ids())]
+        left = [
+            int(i) for i in free.tolist()
+            if self._freed_from.get(int(i), (-1, -1))[0] == STATIC_BODY
+            and self._freed_from[int(i)][1] >= since
+        ]
+        return np.asarray(left, np.int64)
 
     def _predicted_pose(
         self, body: _Body, dt: float, prediction: BodyPrediction | None

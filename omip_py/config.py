@@ -53,14 +53,17 @@ class FeaturesConfig:
     about 2.5 m with the default noise model, 10 cm at 4 m)."""
 
     # Detection (Shi-Tomasi corners, allocated per image cell)
-    grid_columns: int = 8
+    grid_columns: int = 16
     """Detection cuts the image into ``grid_columns`` x ``grid_rows`` cells. Coverage comes first:
     every cell's quota of ``max_features`` is its share of the trackable (valid-depth) area, and
     each frame tops up first the cells furthest under their quota, so that every textured surface
     in view gets its share whatever the texture elsewhere (a plain ``goodFeaturesToTrack`` over
     the whole image gives the busiest texture every slot). Slots that bare cells cannot use go to
-    the cells with texture."""
-    grid_rows: int = 6
+    the cells with texture. Cells small enough that one rarely holds two surfaces: within a cell
+    the strongest corners win, and a front sharing its cells with a busier wall loses them
+    (measured on textured planes: a front of 2 % of the image got 0 of its 6 features with 8 x 6
+    cells, 5 with 16 x 12)."""
+    grid_rows: int = 12
     """See ``grid_columns``."""
     quality_level: float = 0.01
     """Shi-Tomasi quality level, relative to the CELL: a corner weaker than this fraction of the
@@ -82,18 +85,22 @@ class FeaturesConfig:
 
     # Attention to motion
     attention_factor: float = 3.0
-    """A cell where motion shows has this many times its usual quota, so that a part that starts
-    to move soon carries the features a body needs (``rigid_bodies.min_features``) even when it
-    covers only a few percent of the image."""
+    """Where motion shows, the quota is this many times the usual share of the area, so that a
+    part that starts to move soon carries the features a body needs (``rigid_bodies.min_features``)
+    even when it covers only a few percent of the image (2 % of 300 features is 6)."""
+    attention_radius: float = 0.04
+    """Motion shows within this fraction of the image width (a square of half side 26 px at 640
+    px) around a feature whose motion evidence reaches ``attention_min_evidence``."""
     attention_extra_fraction: float = 0.3
     """While motion shows, up to this fraction of ``max_features`` more features may be alive (the
-    attended cells' extra quota goes above the budget); they are not culled for density there."""
-    attention_min_evidence: float = 2.0
-    """A cell is attended while its motion evidence reaches this: the features found off their
-    prediction there (and those level 2 names as moving against the static body), counted with
-    ``attention_decay``. Two, so that one stray track does not draw features."""
+    attended pixels' extra quota goes above the budget); they are not culled for density."""
+    attention_min_evidence: float = 1.5
+    """A feature's motion evidence counts, with ``attention_decay``, the frames in which it was
+    found off its prediction or named by level 2 as moving against the static body. Above 1, so
+    that one stray track draws no features: a feature off its prediction once and then freed
+    from the static body (or off twice) does."""
     attention_decay: float = 0.8
-    """Per-frame decay of a cell's motion evidence (0.8: about five frames of memory)."""
+    """Per-frame decay of a feature's motion evidence (0.8: about five frames of memory)."""
 
     # Tracking (pyramidal Lucas-Kanade, cv2.calcOpticalFlowPyrLK)
     lk_window_px: int = 15

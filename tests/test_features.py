@@ -10,7 +10,7 @@ from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
 from omip_py.estimator import FeaturePrediction, FeatureSet, Frame
 from omip_py.levels.features import FeatureTracker
-from omip_py.levels.features_density import cull_over_dense, rank_candidates
+from omip_py.levels.features_density import cull_over_dense, existing_counts
 from omip_py.levels.features_depth import pixel_gate_radius
 
 
@@ -218,7 +218,8 @@ def test_ids_unique_and_never_reused():
         assert set(fs.ids.tolist()) <= seen
         assert len(fs) == 300  # topped up every frame
         prev = fs
-    assert sum(s.lost_ids.size for s in run.sets) > 40
+    # Features really were lost and replaced in every frame of the slide.
+    assert all(s.lost_ids.size > 0 and s.new_ids.size > 0 for s in run.sets[1:5])
 
 
 def test_covariance_follows_the_depth_noise_model():
@@ -258,10 +259,13 @@ def test_density_culls_the_crowded_region_only():
     assert keep[200:].sum() == 15
     capped = cull_over_dense(points, np.zeros(len(points)), 0.05, 2.0, max_cull=10)
     assert capped[:200].all() and (~capped[200:]).sum() == 10
-    # Candidates: the sparse-region ones first, the crowded ones left out.
+    # Candidates: counted against the existing features only, the crowded ones left out.
     cands = np.array([[2.0, 0.0, 0.0], [5.0, 5.0, 5.0], [2.005, 0.0, 0.0]])
-    order = rank_candidates(points, cands, 0.05, 2.0)
-    assert order.tolist() == [1]
+    counts, eligible = existing_counts(points, cands, 0.05, 2.0)
+    assert counts.tolist() == [41, 1, 41] and eligible.tolist() == [False, True, False]
+    # A crowd of candidates alone (a finely textured front) is not over-dense.
+    counts, eligible = existing_counts(sparse, crowd, 0.05, 2.0)
+    assert eligible.all() and counts.max() <= 2
 
 
 def test_many_features_and_bad_settings():

@@ -18,12 +18,16 @@ INTRINSICS = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
 MARGIN = 200
 
 
-def texture(rng: np.random.Generator, shape: tuple[int, int], sigma: float = 1.2) -> np.ndarray:
-    """Random texture (H, W) float32 in 0..255 with structure at a few pixels."""
+def texture(
+    rng: np.random.Generator, shape: tuple[int, int], sigma: float = 1.2, contrast: float = 1.0
+) -> np.ndarray:
+    """Random texture (H, W) float32 with structure at ``sigma`` pixels, spanning ``contrast``
+    of 0..255 about mid-grey."""
     t = rng.random(shape).astype(np.float32)
     t = cv2.GaussianBlur(t, (0, 0), sigma)
     t -= t.min()
-    return 255.0 * t / t.max()
+    t /= t.max()
+    return (127.5 + 255.0 * contrast * (t - 0.5)).astype(np.float32)
 
 
 @dataclass
@@ -37,6 +41,7 @@ class Planes:
         fg_depth: optional frame index -> foreground depth (default z_fg), to fake depth jumps.
         noise: intensity noise sigma (grey levels); depth noise is 1.5e-3 z^2 when > 0.
         invalid_rect: optional (x0, y0, x1, y1) where depth is NaN.
+        bg_texture, fg_texture: (sigma in pixels, contrast) of each plane's texture.
     """
 
     fg_rect: tuple[int, int, int, int] = (200, 140, 440, 340)
@@ -48,12 +53,14 @@ class Planes:
     noise: float = 0.0
     invalid_rect: tuple[int, int, int, int] | None = None
     seed: int = 0
+    bg_texture: tuple[float, float] = (1.2, 1.0)
+    fg_texture: tuple[float, float] = (1.2, 1.0)
 
     def __post_init__(self) -> None:
         rng = np.random.default_rng(self.seed)
         h, w = INTRINSICS.height, INTRINSICS.width
-        self._bg = texture(rng, (h + 2 * MARGIN, w + 2 * MARGIN))
-        self._fg = texture(rng, (h + 2 * MARGIN, w + 2 * MARGIN))
+        self._bg = texture(rng, (h + 2 * MARGIN, w + 2 * MARGIN), *self.bg_texture)
+        self._fg = texture(rng, (h + 2 * MARGIN, w + 2 * MARGIN), *self.fg_texture)
         m = np.zeros((h + 2 * MARGIN, w + 2 * MARGIN), np.uint8)
         x0, y0, x1, y1 = self.fg_rect
         m[y0 + MARGIN : y1 + MARGIN, x0 + MARGIN : x1 + MARGIN] = 1

@@ -1,0 +1,89 @@
+"""Level 1 covers the image: every textured surface gets its share, a part that moves gets more."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_features import static_prediction
+from test_features_planes import Planes
+
+from omip_py.config import FeaturesConfig
+from omip_py.levels.features import FeatureTracker
+from omip_py.levels.features_allocation import allocate
+
+BIRTH_MINIMUM = 15  # rigid_bodies.min_features
+
+
+def on_front(planes: Planes, k: int, pixels: np.ndarray) -> np.ndarray:
+    lab = planes.labels(k)
+    return lab[np.rint(pixels[:, 1]).astype(int), np.rint(pixels[:, 0]).astype(int)] == 1
+
+
+@pytest.mark.parametrize(
+    "name, rect, fg_texture, bg_texture",
+    [
+        # a finely textured front facing the camera before a coarser wall (a wardrobe door)
+        ("fine front", (200, 140, 440, 340), (0.7, 1.0), (3.0, 1.0)),
+        ("fine tall front", (150, 60, 260, 420), (0.7, 1.0), (3.0, 1.0)),
+        # a weakly textured front (15 % contrast) beside a busy wall
+        ("weak front", (200, 140, 440, 340), (1.2, 0.15), (1.2, 1.0)),
+        ("weak tall front", (150, 60, 260, 420), (1.2, 0.15), (1.2, 1.0)),
+    ],
+)
+def test_every_front_gets_its_share_of_the_features(name, rect, fg_texture, bg_texture):
+    planes = Planes(fg_rect=rect, noise=2.0, fg_texture=fg_texture, bg_texture=bg_texture)
+    fs = FeatureTracker().correct(planes.frame(0), None)
+    share = planes.labels(0).mean()  # every pixel has valid depth
+    n_front = int(on_front(planes, 0, fs.pixels).sum())
+    assert len(fs) == 300
+    assert n_front >= 0.6 * share * len(fs), f"{name}: {n_front} features, share {share:.3f}"
+    assert n_front >= BIRTH_MINIMUM
+
+
+def test_a_small_part_that_starts_to_move_reaches_the_birth_minimum():
+    # A part of 2 % of the image holds 6 of 300 features at rest; once it moves (4 px a frame,
+    # predicted static, as the static body predicts every feature), attention brings it to the
+    # birth minimum within 10 frames, and the extra features stay within the extra budget.
+    onset = 5
+    planes = Planes(
+        fg_rect=(300, 200, 390, 270), noise=2.0,
+        fg_shift=lambda k: (4.0 * max(0, k - onset), 0.0),
+    )
+    config = FeaturesConfig()
+    tracker = FeatureTracker(config)
+    fs = tracker.correct(planes.frame(0), None)
+    counts = []
+    for k in range(1, onset + 11):
+        fs = tracker.correct(planes.frame(k), static_prediction(fs))
+        counts.append(int(on_front(planes, k, fs.pixels).sum()))
+        assert len(fs) <= config.max_features * (1 + config.attention_extra_fraction)
+    assert max(counts[:onset]) < BIRTH_MINIMUM  # at rest it has only its share
+    assert max(counts[onset:]) >= BIRTH_MINIMUM, counts
+
+
+def test_static_scene_draws_no_extra_features():
+    planes = Planes(noise=2.0)
+    tracker = FeatureTracker()
+    fs = tracker.correct(planes.frame(0), None)
+    for k in range(1, 8):
+        fs = tracker.correct(planes.frame(k), static_prediction(fs))
+        assert len(fs) <= 300 and fs.new_ids.size == 0
+
+
+def test_allocation_fills_the_emptiest_cells_first():
+    # Cell 0 is empty (quota 4), cell 1 full (quota 4, 4 features), cell 2 bare (quota 4, no
+    # candidates): cell 0 gets its 4 first, then the rest goes evenly to cells 0 and 1.
+    cells = np.array([0] * 10 + [1] * 10)
+    priority = np.zeros(20)
+    eligible = np.ones(20, bool)
+    eligible[3] = False  # over-dense: never taken
+    quota = np.array([4.0, 4.0, 4.0])
+    existing = np.array([0.0, 4.0, 0.0])
+    taken = allocate(cells, priority, eligible, quota, existing, 4)
+    assert sorted(taken.tolist()) == [0, 1, 2, 4]
+    taken = allocate(cells, priority, eligible, quota, existing, 8)
+    assert np.sum(cells[taken] == 0) == 6 and np.sum(cells[taken] == 1) == 2
+    assert 3 not in taken.tolist()
+    # The least dense candidates of a cell first.
+    priority = np.arange(20)[::-1].astype(float)
+    assert sorted(allocate(cells, priority, eligible, quota, existing, 2).tolist()) == [8, 9]
