@@ -1,0 +1,111 @@
+"""End to end: a moving part gets the features a body needs, whatever the texture around it."""
+
+from __future__ import annotations
+
+import numpy as np
+from test_features_planes import Planes
+
+from omip_py.pipeline import Tracker
+from omip_py.synth.options import SynthOptions
+from omip_py.synth.render import Renderer
+from omip_py.synth.scenes import (
+    ROOM_BOXES,
+    Box,
+    JointSpec,
+    PartSpec,
+    PoseProfile,
+    Profile,
+    SceneSpec,
+)
+
+BIRTH_MINIMUM = 15  # rigid_bodies.min_features
+_DEG = np.pi / 180.0
+
+
+def _camera(target: tuple[float, float, float], distance: float, azimuth_deg: float,
+            elevation_deg: float) -> dict:
+    az, el = azimuth_deg * _DEG, elevation_deg * _DEG
+    t = np.asarray(target, dtype=float)
+    eye = t + distance * np.array([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    return {"eye": tuple(eye.tolist()), "target": tuple(t.tolist())}
+
+
+def _carried_box() -> SceneSpec:
+    """A box of about 3 % of the image lifted off a table and carried away, turning."""
+    table = Box((-0.45, 0.2, 0.0), (0.45, 0.65, 0.45))
+    box = Box((-0.1, 0.33, 0.45), (0.1, 0.53, 0.65))
+    rest = Profile(((0.0, 0.0),))
+    motion = PoseProfile(
+        tuple(box.center.tolist()),
+        tx=Profile(((0.0, 0.0), (0.2, 0.0), (0.9, 0.35), (1.0, 0.35))),
+        ty=rest,
+        tz=Profile(((0.0, 0.0), (0.2, 0.0), (0.5, 0.12), (1.0, 0.12))),
+        roll=rest,
+        pitch=rest,
+        yaw=Profile(((0.0, 0.0), (0.2, 0.0), (0.9, 30 * _DEG), (1.0, 30 * _DEG))),
+    )
+    return SceneSpec(
+        "carried_box",
+        "a small box carried away",
+        (
+            PartSpec("static", ROOM_BOXES + (table,)),
+            PartSpec("box", (box,), 0, JointSpec("disconnected", pose_profile=motion)),
+        ),
+        **_camera((0.0, 0.4, 0.5), 1.3, 10.0, 30.0),
+    )
+
+
+def test_a_small_box_carried_away_gets_a_body():
+    # About 3 % of the image: 6 of 300 features at rest. Within 10 frames of the lift it must
+    # carry the birth minimum, and a body must hold its features to the end.
+    frames = 90
+    renderer = Renderer(_carried_box(), SynthOptions(frames=frames, seed=3))
+    onset = int(np.argmax(renderer.motion.values[1] > 0))
+    tracker = Tracker()
+    on_part, in_body, shares = [], [], []
+    for k in range(frames):
+        frame, truth = renderer.render(k)
+        est = tracker.step(frame)
+        fs = est.features
+        part = truth.labels[np.rint(fs.pixels[:, 1]).astype(int), np.rint(fs.pixels[:, 0]).astype(int)]
+        mine = part == 1
+        on_part.append(int(mine.sum()))
+        shares.append((truth.labels == 1).sum() / np.isfinite(frame.depth).sum())
+        moving = {b.id for b in est.bodies.bodies if not b.static}
+        owners = [est.bodies.feature_body.get(int(i), -1) for i in fs.ids[mine]]
+        in_body.append(sum(o in moving for o in owners))
+    assert min(shares) >= 0.02
+    assert max(on_part[:onset]) < BIRTH_MINIMUM  # at rest it has only its share
+    assert max(on_part[onset : onset + 11]) >= BIRTH_MINIMUM, on_part[onset : onset + 11]
+    assert min(on_part[onset + 10 :]) >= 0.6 * 300 * min(shares[onset + 10 :])
+    assert min(in_body[-20:]) >= BIRTH_MINIMUM, in_body[-20:]
+
+
+def test_a_finely_textured_front_before_a_coarse_wall_slides_and_is_found():
+    # The tall-door case: the front (16 % of the image) has a finer texture than the wall
+    # behind it; it slides sideways from frame 10 at 3.8 mm a frame.
+    onset = 10
+    planes = Planes(
+        fg_rect=(200, 140, 440, 340), noise=2.0, fg_texture=(0.7, 1.0), bg_texture=(3.0, 1.0),
+        fg_shift=lambda k: (2.0 * max(0, k - onset), 0.0),
+    )
+    share = planes.labels(0).mean()
+    tracker = Tracker()
+    born = None
+    for k in range(50):
+        est = tracker.step(planes.frame(k))
+        fs = est.features
+        lab = planes.labels(k)
+        front = lab[np.rint(fs.pixels[:, 1]).astype(int), np.rint(fs.pixels[:, 0]).astype(int)]
+        n_front = int((front == 1).sum())
+        assert n_front >= 0.6 * share * 300 and n_front >= BIRTH_MINIMUM
+        moving = [b for b in est.bodies.bodies if not b.static]
+        if moving and born is None:
+            born = k
+            members = np.isin(fs.ids, moving[0].feature_ids)
+            assert (front[members] == 1).mean() > 0.95
+    assert born is not None and born - onset <= 25
+    result = tracker.finish()
+    joint = next(j for j in result.joints if j.in_tree)
+    assert joint.type == "prismatic"
+    assert abs(joint.axis[0]) > np.cos(np.radians(2.0))
