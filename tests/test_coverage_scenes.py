@@ -67,7 +67,8 @@ def test_a_small_box_carried_away_gets_a_body():
         frame, truth = renderer.render(k)
         est = tracker.step(frame)
         fs = est.features
-        part = truth.labels[np.rint(fs.pixels[:, 1]).astype(int), np.rint(fs.pixels[:, 0]).astype(int)]
+        cols, rows = np.rint(fs.pixels).astype(int).T
+        part = truth.labels[rows, cols]
         mine = part == 1
         on_part.append(int(mine.sum()))
         shares.append((truth.labels == 1).sum() / np.isfinite(frame.depth).sum())
