@@ -55,6 +55,57 @@ def _carried_box() -> SceneSpec:
     )
 
 
+def _oven() -> SceneSpec:
+    """An oven-like door hinged at its bottom edge dropping open 60 degrees, seen from about the
+    height of its top: its face turns away, losing most of its image area."""
+    carcass = Box((-0.3, 0.25, 0.0), (0.3, 0.7, 0.6))
+    door = Box((-0.28, 0.228, 0.05), (0.28, 0.248, 0.55))
+    handle = Box((-0.15, 0.205, 0.48), (0.15, 0.228, 0.51))
+    drop = Profile(((0.0, 0.0), (0.2, 0.0), (0.8, 60 * _DEG), (1.0, 60 * _DEG)))
+    return SceneSpec(
+        "oven",
+        "a door dropping open about its bottom hinge",
+        (
+            PartSpec("static", ROOM_BOXES + (carcass,)),
+            PartSpec("door", (door, handle), 0,
+                     JointSpec("revolute", (1.0, 0.0, 0.0), (0.0, 0.228, 0.05), drop)),
+        ),
+        **_camera((0.0, 0.3, 0.35), 1.3, 10.0, 5.0),
+    )
+
+
+def test_a_door_dropping_open_keeps_one_body_through_the_motion():
+    frames = 90
+    renderer = Renderer(_oven(), SynthOptions(frames=frames, seed=4))
+    truth = renderer.truth()
+    onset = int(np.argmax(renderer.motion.values[1] > 0))
+    tracker = Tracker()
+    bodies_seen: set[int] = set()
+    last = None
+    for k in range(frames):
+        frame, labels = renderer.render(k)
+        last = tracker.step(frame)
+        moving = [b for b in last.bodies.bodies if not b.static]
+        bodies_seen |= {b.id for b in moving}
+        if k >= onset + 25:
+            assert len(moving) == 1, f"frame {k}: {len(moving)} moving bodies"
+    assert len(bodies_seen) == 1
+    (door,) = [b for b in last.bodies.bodies if not b.static]
+    fs = last.features
+    cols, rows = np.rint(fs.pixels).astype(int).T
+    on_door = labels.labels[rows, cols] == 1
+    members = np.isin(fs.ids, door.feature_ids)
+    share = (labels.labels == 1).sum() / np.isfinite(frame.depth).sum()
+    assert members.sum() >= BIRTH_MINIMUM and members.sum() >= 0.6 * 300 * share
+    assert on_door[members].mean() > 0.9
+    result = tracker.finish()
+    joint = next(j for j in result.joints if j.in_tree)
+    assert joint.type == "revolute"
+    axis_true = truth.joint_of("door").axis
+    angle = np.degrees(np.arccos(min(1.0, abs(float(np.dot(joint.axis, axis_true))))))
+    assert angle < 3.0
+
+
 def test_a_small_box_carried_away_gets_a_body():
     # About 3 % of the image: 6 of 300 features at rest. Within 10 frames of the lift it must
     # carry the birth minimum, and a body must hold its features to the end.

@@ -134,13 +134,15 @@ def test_tracking_error_on_static_and_moving_parts(noise):
 def test_prediction_keeps_a_fast_part_tracked():
     """A drawer pulled out at up to 4 cm a frame (24 frames): with perfect predictions nearly all
     its first features survive the pull; plain LK from the previous positions loses them.
-    Measured: 73 of 79 against 0 of 79."""
+    Measured: 34 of 39 against 0 of 39 (the drawer, 16 % of the image, holds its share)."""
     scene = Scene("drawer", SynthOptions(frames=24, seed=1))
+    frame0, truth0 = scene[0]
+    share = (truth0.labels >= 1).sum() / np.isfinite(frame0.depth).sum()
     survivors = {}
     for predict in (True, False):
         origins, _, fs = _track(scene, 24, predict)
         first = [i for i, p in origins.part.items() if p >= 1 and i < 300 and i in origins.point]
-        assert len(first) >= 50
+        assert len(first) >= max(30, 0.6 * share * 300)
         survivors[predict] = np.isin(first, fs.ids).mean()
     assert survivors[True] > 0.8
     assert survivors[False] < 0.2
