@@ -85,7 +85,8 @@ def corner_candidates(
         block_size: structure-tensor window (pixels).
 
     Returns:
-        pixels (K, 2) float32 and strengths (K,) float32, strongest first.
+        pixels (K, 2) float32 and relative strengths (K,) float32 (a corner's strength over the
+        strongest within half a cell of it), strongest first.
     """
     empty = np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
     eig = cv2.cornerMinEigenVal(grey, block_size, 3)
@@ -112,7 +113,14 @@ def corner_candidates(
     rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, grid.height - 1)
     strength = eig[rows, cols]
     keep = strength >= thresh[cell_of(grid, pixels)]
-    return pixels[keep], strength[keep]
+    pixels, rows, cols = pixels[keep], rows[keep], cols[keep]
+    # Ranked by strength relative to the strongest corner within a cell's size around each: a
+    # weakly textured surface sharing a cell with a busy one still offers its best corners first.
+    r = max(1, int(round(0.5 * min(grid.height / grid.rows, grid.width / grid.columns))))
+    local = cv2.dilate(on_mask, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    relative = eig[rows, cols] / np.maximum(local[rows, cols], 1e-12)
+    order = np.argsort(-relative, kind="stable")
+    return pixels[order], relative[order]
 
 
 def allocate(

@@ -87,3 +87,42 @@ def test_allocation_fills_the_emptiest_cells_first():
     # The least dense candidates of a cell first.
     priority = np.arange(20)[::-1].astype(float)
     assert sorted(allocate(cells, priority, eligible, quota, existing, 2).tolist()) == [8, 9]
+
+
+def test_random_fronts_and_walls_each_get_their_share():
+    # Randomised: front size 3-20 % of the image anywhere in it, texture scale and contrast of
+    # front and wall each drawn on their own, depths 0.8-3 m (front nearer). Textured surfaces:
+    # at the smoothest and weakest drawn (blur 2.5 px, 30 % contrast) the median corner is
+    # 5e-4, above ``min_corner_eigen``; below about 2e-4 a surface is as flat as the image noise
+    # (sigma 2 grey levels) and is left bare by design. The front starts to slide at frame 3 (4 px
+    # a frame, every feature predicted static): within 10 frames it must hold 60 % of its share
+    # of the features and never fewer than the birth minimum.
+    rng = np.random.default_rng(11)
+    onset = 3
+    at_rest = []
+    for seed in range(12):
+        area = rng.uniform(0.03, 0.20) * 640 * 480
+        aspect = rng.uniform(0.4, 2.5)
+        w = int(min(560, np.sqrt(area * aspect)))
+        h = int(min(400, area / w))
+        x0, y0 = int(rng.integers(40, 600 - w)), int(rng.integers(10, 470 - h))
+        z_bg = rng.uniform(1.2, 3.0)
+        planes = Planes(
+            fg_rect=(x0, y0, x0 + w, y0 + h), noise=2.0, seed=seed,
+            z_fg=rng.uniform(0.8, z_bg - 0.1), z_bg=z_bg,
+            fg_texture=(rng.uniform(0.6, 2.5), rng.uniform(0.3, 1.0)),
+            bg_texture=(rng.uniform(0.6, 2.5), rng.uniform(0.3, 1.0)),
+            fg_shift=lambda k: (4.0 * max(0, k - onset), 0.0),
+        )
+        share = planes.labels(0).mean()
+        tracker = FeatureTracker()
+        fs = tracker.correct(planes.frame(0), None)
+        at_rest.append(on_front(planes, 0, fs.pixels).sum() / (share * len(fs)))
+        counts = []
+        for k in range(1, onset + 11):
+            fs = tracker.correct(planes.frame(k), static_prediction(fs))
+            counts.append(int(on_front(planes, k, fs.pixels).sum()))
+        best = max(counts[onset - 1 :])
+        assert best >= max(0.6 * share * 300, BIRTH_MINIMUM), (seed, share, counts)
+    # At rest, before any motion, the fronts hold about their share too.
+    assert np.median(at_rest) > 0.8, at_rest
