@@ -39,10 +39,21 @@ __all__ = [
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FeaturesConfig:
-    """Level 1: Shi-Tomasi detection and pyramidal LK tracking with 3D predictions."""
+    """Level 1: Shi-Tomasi detection and pyramidal LK tracking with 3D predictions.
+
+    Allocation policy, in order: (1) coverage -- every image cell (``grid_columns`` x
+    ``grid_rows``) is topped up to its quota, its share of the trackable area, with corners above
+    a threshold relative to the cell (``quality_level``, ``min_corner_eigen``), the cells
+    furthest under their quota first; (2) density -- within a cell, the candidates with the
+    fewest existing features around them in 3D come first, and over-dense features and
+    candidates are culled or skipped (``density_*``), density being measured against the
+    existing features only; (3) attention -- where motion shows, the quota is raised above the
+    budget (``attention_*``).
+    """
 
     max_features: int = 300
-    """Number of features kept alive (detection tops up to it)."""
+    """Number of features kept alive (detection tops up to it; attention to motion may exceed it
+    by ``attention_extra_fraction``)."""
     max_jump_m: float = 0.04
     """A tracked feature whose 3D position is further than this from its prediction (or from its
     previous position when there is none, or when it was re-tracked off its prediction) is
