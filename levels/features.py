@@ -135,8 +135,10 @@ class FeatureTracker:
             c.density_threshold_factor,
             max_cull,
         )
-        # Where motion shows, the extra features are wanted, however dense.
+        # Where motion shows, the extra features are wanted, however dense; and coverage comes
+        # first: no feature is culled from a cell holding no more than its quota.
         dense_keep |= _at(attention, pixels) > 0
+        dense_keep |= self._within_quota(mask, pixels)
         ids, pixels, points, ages, off, evidence = (
             ids[dense_keep],
             pixels[dense_keep],
@@ -324,6 +326,15 @@ class FeatureTracker:
     def _grid(self, shape: tuple[int, int]) -> Grid:
         c = self.config
         return Grid(shape[0], shape[1], c.grid_rows, c.grid_columns)
+
+    def _within_quota(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Mask (N,) of the features whose cell holds at most its quota (rounded up)."""
+        grid = self._grid(mask.shape)
+        area = grid.cell_area(mask)
+        quota = np.ceil(self.config.max_features * area / max(float(area.sum()), 1.0))
+        cells = cell_of(grid, pixels)
+        held = np.bincount(cells, minlength=grid.n_cells)
+        return held[cells] <= quota[cells]
 
     def _motion_evidence(
         self,

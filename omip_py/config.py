@@ -204,7 +204,9 @@ class FeaturesConfig:
     covering 14.5 % of the image: 3 of 300 features, against 156 for plain Shi-Tomasi)."""
     max_cull_fraction: float = 0.02
     """At most this fraction of max_features is culled for density per frame, so that level 2
-    never loses a large share of its support at once."""
+    never loses a large share of its support at once. Coverage comes first: a feature is culled
+    only from a cell holding more than its quota (rounded up), so that a static scene keeps its
+    features and their ids."""
 
 
 # ---------------------------------------------------------------------------------------------

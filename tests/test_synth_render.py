@@ -217,9 +217,13 @@ def test_level1_finds_features_on_every_moving_part(name):
     features = FeatureTracker().correct(frame, None)
     uv = np.rint(features.pixels).astype(int)
     labels = ft.labels[uv[:, 1], uv[:, 0]]
+    valid = np.isfinite(frame.depth).sum()
     for i in range(1, len(scene.parts)):
         assert (ft.labels == i).mean() >= 0.09  # framed so that each part is well in view
-        assert np.sum(labels == i) >= 30, (scene.parts[i].name, np.sum(labels == i))
+        # its share: 60 % of its part of the valid-depth area, and what a body needs
+        share = np.sum(ft.labels == i) / valid
+        need = max(15, 0.6 * share * len(features))
+        assert np.sum(labels == i) >= need, (scene.parts[i].name, np.sum(labels == i), need)
     assert np.sum(labels == 0) >= 100  # and the static part keeps plenty for the camera motion
 
 
