@@ -11,8 +11,11 @@ Each frame, ``FeatureTracker.correct``:
    flagged ``off_prediction`` (a part starting to move keeps its features this way); a guided
    track that passed its checks outside the gate is kept, flagged, when the re-track fails;
 3. checks every surviving track backwards in a third LK call (forward-backward error);
-4. culls over-dense features and tops up to ``max_features`` with Shi-Tomasi corners away from
-   existing features, least dense regions in 3D first (``features_density``).
+4. culls over-dense features and tops up every image cell to its quota of ``max_features`` with
+   Shi-Tomasi corners away from existing features, the threshold relative to the cell's strongest
+   corner, least dense (against the existing features, in 3D) first (``features_allocation``,
+   ``features_density``); cells where motion shows (features off their prediction, or named by
+   level 2 as moving against the static body) get a raised quota, above the budget if need be.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numpy as np
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
 from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
-from omip_py.levels.features_density import cull_over_dense, depth_normalised, rank_candidates
+from omip_py.levels.features_allocation import Grid, allocate, cell_of, corner_candidates
+from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
@@ -50,6 +54,12 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("quality_level must be in (0, 1)")
     if config.depth_min_m >= config.depth_max_m:
         problems.append("depth_min_m must be below depth_max_m")
+    if config.grid_columns < 1 or config.grid_rows < 1:
+        problems.append("grid_columns and grid_rows must be >= 1")
+    if config.attention_factor < 1 or config.attention_extra_fraction < 0:
+        problems.append("attention_factor must be >= 1 and attention_extra_fraction >= 0")
+    if not 0 <= config.attention_decay < 1:
+        problems.append("attention_decay must be in [0, 1)")
     if problems:
         raise ConfigError("[features] " + "; ".join(problems))
 
@@ -85,6 +95,7 @@ class FeatureTracker:
         self._pixels = np.zeros((0, 2), np.float32)
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
+        self._evidence = np.zeros(0)
 
     # ------------------------------------------------------------------------------------------
     def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
@@ -113,6 +124,8 @@ class FeatureTracker:
             keep, pixels, points, off = self._track(grey, frame, mask, prediction)
         ids = prev_ids[keep]
         ages = self._ages[keep] + 1
+        evidence = self._motion_evidence(keep, off, ids, prediction)
+        attention = self._attention_mask(mask, pixels[evidence >= c.attention_min_evidence])
 
         max_cull = int(math.floor(c.max_cull_fraction * c.max_features))
         dense_keep = cull_over_dense(
@@ -122,15 +135,22 @@ class FeatureTracker:
             c.density_threshold_factor,
             max_cull,
         )
-        ids, pixels, points, ages, off = (
+        # Where motion shows, the extra features are wanted, however dense; and coverage comes
+        # first: no feature is culled from a cell holding no more than its quota.
+        dense_keep |= _at(attention, pixels) > 0
+        dense_keep |= self._within_quota(mask, pixels)
+        ids, pixels, points, ages, off, evidence = (
             ids[dense_keep],
             pixels[dense_keep],
             points[dense_keep],
             ages[dense_keep],
             off[dense_keep],
+            evidence[dense_keep],
         )
 
-        new_pixels, new_points = self._detect(grey, frame.depth, mask, intr, pixels, points)
+        new_pixels, new_points = self._detect(
+            grey, frame.depth, mask, attention, intr, pixels, points
+        )
         new_ids = np.arange(self._next_id, self._next_id + new_pixels.shape[0], dtype=np.int64)
         self._next_id += new_ids.size
 
@@ -145,6 +165,7 @@ class FeatureTracker:
         self._grey = grey
         self._shape = grey.shape
         self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
+        self._evidence = np.concatenate([evidence, np.zeros(new_ids.size)])
         return FeatureSet(
             frame_index=frame.index,
             stamp=frame.stamp,
@@ -306,21 +327,87 @@ class FeatureTracker:
             candidate[cand[~ok_back]] = False
         return candidate, found[candidate], points[candidate], off[candidate]
 
+    def _grid(self, shape: tuple[int, int]) -> Grid:
+        c = self.config
+        return Grid(shape[0], shape[1], c.grid_rows, c.grid_columns)
+
+    def _within_quota(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Mask (N,) of the features whose cell holds at most its quota (rounded up)."""
+        grid = self._grid(mask.shape)
+        area = grid.cell_area(mask)
+        quota = np.ceil(self.config.max_features * area / max(float(area.sum()), 1.0))
+        cells = cell_of(grid, pixels)
+        held = np.bincount(cells, minlength=grid.n_cells)
+        return held[cells] <= quota[cells]
+
+    def _motion_evidence(
+        self,
+        keep: np.ndarray,
+        off: np.ndarray,
+        ids: np.ndarray,
+        prediction: FeaturePrediction | None,
+    ) -> np.ndarray:
+        """Each kept feature's motion evidence (K,): a decaying count of the frames in which it
+        was found off its prediction or named by level 2 as moving against the static body."""
+        hit = off.astype(float)
+        if prediction is not None and prediction.moving_ids.size:
+            hit = np.maximum(hit, np.isin(ids, prediction.moving_ids))
+        return self.config.attention_decay * self._evidence[keep] + hit
+
+    def _attention_mask(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Trackable pixels (H, W) uint8 within ``attention_radius`` of features where motion
+        shows (pixels (N, 2)); all zero when there are none."""
+        out = np.zeros_like(mask)
+        if pixels.shape[0] == 0:
+            return out
+        h, w = mask.shape
+        cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+        rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+        out[rows, cols] = 255
+        r = max(1, int(round(self.config.attention_radius * w)))
+        out = cv2.dilate(out, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        return cv2.bitwise_and(out, mask)
+
     def _detect(
         self,
         grey: np.ndarray,
         depth: np.ndarray,
         mask: np.ndarray,
+        attention: np.ndarray,
         intrinsics: CameraIntrinsics,
         pixels: np.ndarray,
         points: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """New features topping up to ``max_features``: pixels (M, 2) and 3D points (M, 3)."""
+        """New features: every cell topped up to its quota, where motion shows above the budget.
+
+        The attended pixels of a cell (``attention``) count as a cell of their own whose quota is
+        ``attention_factor`` times their share of the budget.
+
+        Returns:
+            pixels (M, 2) and 3D points (M, 3) of the new features.
+        """
         c = self.config
-        free = c.max_features - pixels.shape[0]
+        grid = self._grid(mask.shape)
+        n = grid.n_cells
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
+        area = grid.cell_area(mask)
+        if area.sum() <= 0:
+            return empty
+        att_area = grid.cell_area(attention)
+        share = c.max_features / area.sum()
+        quota = np.concatenate([share * (area - att_area), c.attention_factor * share * att_area])
+        attended = bool(att_area.sum() > 0)
+        extra = int(math.floor(c.attention_extra_fraction * c.max_features)) if attended else 0
+        budget = c.max_features + extra - pixels.shape[0]
+
+        def virtual_cell(px: np.ndarray) -> np.ndarray:
+            return cell_of(grid, px) + n * (_at(attention, px) > 0)
+
+        existing = np.bincount(virtual_cell(pixels), minlength=2 * n).astype(float)
+        wanted = int(np.floor(np.maximum(quota[n:] - existing[n:], 0.0).sum()))
         min_free = max(1, int(math.ceil(c.detect_min_free_fraction * c.max_features)))
-        if free <= 0 or (free < min_free and pixels.shape[0] > 0):
+        free = max(c.max_features - pixels.shape[0], 0)
+        if budget <= 0 or (pixels.shape[0] > 0 and free < min_free and wanted < 1):
             return empty
         det_mask = mask
         if c.detect_margin_px > 0:
@@ -342,25 +429,35 @@ class FeatureTracker:
             d = int(math.ceil(c.min_distance_px))
             taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
             det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
-        corners = cv2.goodFeaturesToTrack(
-            grey,
-            maxCorners=0,  # all: strength order would fill every slot on the busiest texture
-            qualityLevel=c.quality_level,
-            minDistance=c.min_distance_px,
-            mask=det_mask,
-            blockSize=c.block_size,
+        corners, _ = corner_candidates(
+            grey, mask, det_mask, grid, c.quality_level, c.min_corner_eigen,
+            c.min_distance_px, c.block_size,
         )
-        if corners is None:
+        if corners.shape[0] == 0:
             return empty
-        corners = corners.reshape(-1, 2).astype(np.float32)
         z, ok = robust_depth(depth, corners, c)
         corners, z = corners[ok], z[ok]
         cand_points = intrinsics.backproject(corners, z)
-        order = rank_candidates(
+        counts, eligible = existing_counts(
             self._density_space(points),
             self._density_space(cand_points),
             c.density_radius_m,
             c.density_threshold_factor,
-        )[:free]
-        order = np.sort(order)  # keep corner-strength order among the chosen
-        return corners[order], cand_points[order]
+        )
+        cells = virtual_cell(corners)
+        # Where motion shows, density is what is wanted: no candidate there is over-dense.
+        eligible |= cells >= n
+        # Least dense first; among equals the candidates' order (strongest first).
+        chosen = allocate(
+            cells, counts, eligible, quota, existing,
+            min(budget, free + wanted),
+        )
+        return corners[chosen], cand_points[chosen]
+
+
+def _at(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Values (N,) of an image (H, W) at pixels (N, 2), rounded and clipped to the image."""
+    h, w = image.shape
+    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    return image[rows, cols]
