@@ -89,7 +89,7 @@ def corner_candidates(
         strongest within half a cell of it), strongest first.
     """
     empty = np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-    eig = cv2.cornerMinEigenVal(grey, block_size, 3)
+    eig = np.asarray(cv2.cornerMinEigenVal(grey, block_size, ksize=3))
     on_mask = np.where(trackable > 0, eig, np.float32(0.0)).astype(np.float32)
     cell_max = grid.cell_max(on_mask)
     thresh = np.maximum(quality_level * cell_max, min_eigen)
