@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--config", metavar="FILE.toml", help="settings file")
     run.add_argument("--static-camera", action="store_true",
                      help="the camera does not move: skip the camera-motion estimate")
+    run.add_argument("--no-tf", action="store_true",
+                     help="ignore each recording's camera poses (TF) and estimate the camera's "
+                          "motion from the static scene")
     run.add_argument("--start", type=float, metavar="S",
                      help="skip the first S seconds of each recording")
     run.add_argument("--duration", type=float, metavar="S", help="process S seconds only")
@@ -73,6 +76,10 @@ def config_from_args(args: argparse.Namespace) -> Config:
     if args.static_camera:
         config = dataclasses.replace(
             config, pipeline=dataclasses.replace(config.pipeline, static_camera=True)
+        )
+    if args.no_tf:
+        config = dataclasses.replace(
+            config, pipeline=dataclasses.replace(config.pipeline, use_tf=False)
         )
     if args.no_refine:
         config = dataclasses.replace(
