@@ -28,13 +28,7 @@ import numpy as np
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
 from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
-from omip_py.levels.features_allocation import (
-    Grid,
-    allocate,
-    cell_of,
-    corner_candidates,
-    image_noise_sigma,
-)
+from omip_py.levels.features_allocation import Grid, allocate, cell_of, corner_candidates
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -435,10 +429,8 @@ class FeatureTracker:
             d = int(math.ceil(c.min_distance_px))
             taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
             det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
-        sigma = image_noise_sigma(grey)
-        min_eigen = max(c.min_corner_eigen, c.corner_noise_factor * sigma * sigma)
         corners, _ = corner_candidates(
-            grey, mask, det_mask, grid, c.quality_level, min_eigen,
+            grey, mask, det_mask, grid, c.quality_level, c.min_corner_eigen,
             c.min_distance_px, c.block_size,
         )
         if corners.shape[0] == 0:

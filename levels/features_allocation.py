@@ -57,20 +57,6 @@ def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:
     return r * grid.columns + c
 
 
-def image_noise_sigma(grey: np.ndarray) -> float:
-    """Grey-level noise sigma of an image (H, W), Immerkaer's estimate.
-
-    The mean absolute response to the difference of two Laplacians, which cancels smooth image
-    structure, scaled so that white Gaussian noise of sigma s gives s. Texture edges add to it,
-    so it overestimates on busy images: a floor built on it errs towards fewer, surer corners.
-    """
-    if grey.shape[0] < 3 or grey.shape[1] < 3:
-        return 0.0
-    kernel = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]], np.float32)
-    response = cv2.filter2D(grey.astype(np.float32), -1, kernel)[1:-1, 1:-1]
-    return float(np.sqrt(np.pi / 2.0) * np.abs(response).mean() / 6.0)
-
-
 def corner_candidates(
     grey: np.ndarray,
     trackable: np.ndarray,

@@ -80,16 +80,11 @@ class FeaturesConfig:
     """Shi-Tomasi quality level, relative to the CELL: a corner weaker than this fraction of the
     strongest corner on its cell's trackable pixels is ignored, so that a weakly textured door
     beside a busy wall still gets corners."""
-    min_corner_eigen: float = 2e-5
+    min_corner_eigen: float = 4e-4
     """Absolute floor of a corner's strength (OpenCV's normalised minimum eigenvalue of the
-    structure tensor, ``cv2.cornerMinEigenVal``); the floor that counts is the larger of this and
-    ``corner_noise_factor`` times the image's own noise variance."""
-    corner_noise_factor: float = 4.4e-5
-    """Noise floor of a corner's strength per grey level squared of the image's noise, estimated
-    every frame (Immerkaer's method), so that a bare cell's sensor noise is not taken for texture
-    while a blurred or low-contrast but clean image keeps its corners: white noise of sigma s on
-    a flat 640x480 image peaks at about 3.4e-5 s^2 (2.2e-5 s^2 at its 99.9th percentile), so the
-    floor is 1.3 times that peak; a full-contrast texture's corners reach 0.02-0.06."""
+    structure tensor, ``cv2.cornerMinEigenVal``), so that a bare cell's sensor noise is not taken
+    for texture: grey-level noise of sigma 3 on a flat 640x480 image peaks at 3.3e-4 (2e-4 at
+    its 99.9th percentile); a full-contrast texture's corners reach 0.02-0.06."""
     min_distance_px: float = 8.0
     """Minimum pixel distance between features, new ones and existing ones alike."""
     block_size: int = 5
