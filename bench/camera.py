@@ -35,10 +35,11 @@ def main(argv: list[str] | None = None) -> int:
             opts = SynthOptions(frames=args.frames, seed=seed, camera="moving")
             tracker = Tracker(config)
             estimates, labels, T_true = [], None, np.eye(4)
-            for frame, ft in render_scene(scene, opts):
+            for frame, ft in render_scene(scene, opts, tf=True):
                 estimates.append(tracker.step(frame))
                 labels = ft.labels
-                T_true = frame.T_world_camera if frame.T_world_camera is not None else T_true
+                assert frame.T_world_camera is not None
+                T_true = frame.T_world_camera
             assert labels is not None
             result = tracker.finish()
             report = evaluate_run(scene_truth(scene, opts), estimates, result, labels, 0.0)
