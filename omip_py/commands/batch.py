@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time
 from typing import TYPE_CHECKING, TextIO
 
+from omip_py.commands.run import add_run_options, config_from_args
 from omip_py.errors import UsageError
 
 if TYPE_CHECKING:
     from omip_py.batch import BatchProgress, BatchResult
-    from omip_py.config import Config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,50 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no progress and no summary; errors only")
     run = parser.add_argument_group("run options", "as for omip-py run, applied to every "
                                     "recording")
-    run.add_argument("--config", metavar="FILE.toml", help="settings file")
-    run.add_argument("--static-camera", action="store_true",
-                     help="the camera does not move: skip the camera-motion estimate")
-    run.add_argument("--no-tf", action="store_true",
-                     help="ignore each recording's camera poses (TF) and estimate the camera's "
-                          "motion from the static scene")
-    run.add_argument("--start", type=float, metavar="S",
-                     help="skip the first S seconds of each recording")
-    run.add_argument("--duration", type=float, metavar="S", help="process S seconds only")
-    run.add_argument("--max-frames", type=int, metavar="N", help="process N frames at most")
-    run.add_argument("--no-refine", action="store_true",
-                     help="report the online estimates, without batch refinement")
-    run.add_argument("--no-plots", action="store_true",
-                     help="do not write overlay.png and joints.png")
+    add_run_options(run)
     run.add_argument("--rgb-topic", metavar="TOPIC", help="colour image topic")
     run.add_argument("--depth-topic", metavar="TOPIC", help="depth image topic")
     run.add_argument("--info-topic", metavar="TOPIC",
                      help="CameraInfo topic of the colour camera")
     run.add_argument("--intrinsics", metavar="FX,FY,CX,CY",
                      help="camera intrinsics in pixels, for recordings without CameraInfo")
-
-
-def config_from_args(args: argparse.Namespace) -> Config:
-    """The configuration ``omip-py run`` builds from the same options.
-
-    Raises:
-        ConfigError: the settings file is missing or invalid.
-    """
-    from omip_py.config import Config, load_config
-
-    config = load_config(args.config) if args.config else Config()
-    if args.static_camera:
-        config = dataclasses.replace(
-            config, pipeline=dataclasses.replace(config.pipeline, static_camera=True)
-        )
-    if args.no_tf:
-        config = dataclasses.replace(
-            config, pipeline=dataclasses.replace(config.pipeline, use_tf=False)
-        )
-    if args.no_refine:
-        config = dataclasses.replace(
-            config, joints=dataclasses.replace(config.joints, refine=False)
-        )
-    return config
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,10 +60,6 @@ def run(args: argparse.Namespace) -> int:
     from omip_py.batch import RunOptions, connect, run_batch
     from omip_py.io import parse_intrinsics
 
-    if args.max_frames is not None and args.max_frames <= 0:
-        raise UsageError("--max-frames must be a positive number of frames")
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError("--duration must be a positive number of seconds")
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be at least 1")
     if args.workers is not None and args.scheduler:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 if TYPE_CHECKING:
+    from omip_py.config import Config
     from omip_py.pipeline import FrameEstimate, Result
 
 
@@ -20,9 +21,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_input_arguments(parser, optional=True)
     parser.add_argument("--out", metavar="DIR",
                         help="output folder (default ./omip_out/<input name>/)")
-    parser.add_argument("--config", metavar="FILE.toml", help="settings file (see --print-config)")
     parser.add_argument("--print-config", action="store_true",
                         help="print every setting with its default and meaning as TOML, and exit")
+    add_run_options(parser)
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress and no summary; errors only")
+
+
+def add_run_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """Register the options that shape a run (``omip-py run`` and each task of ``batch``)."""
+    parser.add_argument("--config", metavar="FILE.toml", help="settings file (see omip-py run --print-config)")
     parser.add_argument("--static-camera", action="store_true",
                         help="the camera does not move: skip the camera-motion estimate")
     parser.add_argument("--no-tf", action="store_true",
@@ -36,18 +44,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="report the online estimates, without batch refinement")
     parser.add_argument("--no-plots", action="store_true",
                         help="do not write overlay.png and joints.png")
-    parser.add_argument("--quiet", action="store_true",
-                        help="no progress and no summary; errors only")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the pipeline on the input and write the output folder; returns the exit code."""
-    from omip_py.config import Config, config_toml, load_config
+def config_from_args(args: argparse.Namespace) -> Config:
+    """The configuration that the run options of ``add_run_options`` ask for.
+
+    Raises:
+        ConfigError: the settings file is missing or invalid.
+        UsageError: ``--max-frames`` or ``--duration`` is not positive.
+    """
+    from omip_py.config import Config, load_config
     from omip_py.errors import UsageError
-    from omip_py.io import parse_intrinsics
-    from omip_py.pipeline import run as run_pipeline
-    from omip_py.pipeline import sample_path
 
+    if args.max_frames is not None and args.max_frames <= 0:
+        raise UsageError("--max-frames must be a positive number of frames")
+    if args.duration is not None and args.duration <= 0:
+        raise UsageError("--duration must be a positive number of seconds")
     config = load_config(args.config) if args.config else Config()
     if args.static_camera:
         config = dataclasses.replace(
@@ -61,13 +73,20 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(
             config, joints=dataclasses.replace(config.joints, refine=False)
         )
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipeline on the input and write the output folder; returns the exit code."""
+    from omip_py.config import config_toml
+    from omip_py.io import parse_intrinsics
+    from omip_py.pipeline import run as run_pipeline
+    from omip_py.pipeline import sample_path
+
+    config = config_from_args(args)
     if args.print_config:
         sys.stdout.write(config_toml(config))
         return 0
-    if args.max_frames is not None and args.max_frames <= 0:
-        raise UsageError("--max-frames must be a positive number of frames")
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError("--duration must be a positive number of seconds")
 
     input_path = Path(args.input) if args.input else sample_path()
     out = Path(args.out) if args.out else Path("omip_out") / _input_name(input_path)
