@@ -7,10 +7,23 @@ import numpy as np
 from omip_py.models import se3
 from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid
 
-__all__ = ["estimate_camera_pose", "extrapolate_pose"]
+__all__ = ["coverage_weights", "estimate_camera_pose", "extrapolate_pose"]
 
 _IRLS_ITERATIONS = 10
 """Iterations at most of the reweighted refinement (it converges in a few)."""
+
+
+def coverage_weights(points: np.ndarray, cell: float) -> np.ndarray:
+    """Each point's share (N,) of the view: 1 / the number of points in its cell of the viewing
+    directions (cells ``cell`` wide in x/z and y/z), so that every occupied part of the view
+    weighs alike however many features its texture holds."""
+    p = np.asarray(points, dtype=float)
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    z = np.where(p[:, 2] > 1e-6, p[:, 2], 1e-6)
+    key = np.floor(p[:, :2] / z[:, None] / cell).astype(np.int64)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return 1.0 / counts[inverse.reshape(-1)]
 
 
 def estimate_camera_pose(
@@ -23,11 +36,15 @@ def estimate_camera_pose(
     min_inliers: int,
     gate_chi2: float,
     model_std_m: float,
+    coverage_cell: float = 0.0,
 ) -> RansacResult | None:
     """``T_c0_ck`` from static features known in camera0 and measured in camera k.
 
     RANSAC over 3-point fits keeps features on parts that move (not yet split off the static body)
-    from dragging the estimate, as long as they are a minority. A feature is an inlier within
+    from dragging the estimate, as long as they are a minority of the VIEW: with
+    ``coverage_cell`` each feature's support is its share of the view (``coverage_weights``), so a
+    finely textured drawer that holds most features in front of a plain wall does not outvote
+    the wall's few features spread over the rest of the image. A feature is an inlier within
     ``sqrt(gate_chi2)`` of its own noise (largest std, at most ``threshold``), so that a part
     that has just begun to move leaves the consensus early. The fit is not weighted by noise: near
     features (low depth noise) would outweigh the far background, and a near part that begins to
@@ -43,6 +60,8 @@ def estimate_camera_pose(
         min_inliers: fewer inliers and there is no estimate.
         gate_chi2: squared Mahalanobis gate of the refinement.
         model_std_m: model error added to every feature's covariance.
+        coverage_cell: width of the view cells that weigh alike (x/z, y/z); 0: every feature
+            weighs alike.
 
     Returns:
         The fit (``T`` is ``T_c0_ck``) or None when the static features do not determine it.
@@ -52,14 +71,20 @@ def estimate_camera_pose(
     S = covs_ck + np.eye(3) * model_std_m**2
     std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
     scale = np.minimum(std, threshold)
-    fit = ransac_rigid(points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng, scale=scale)
+    prior = coverage_weights(points_ck, coverage_cell) if coverage_cell > 0 else None
+    fit = ransac_rigid(points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng, scale=scale,
+                       weights=prior)
     if fit.n_inliers < min_inliers:
         return None
-    return _reweighted(fit, points_ck, points_c0, np.sqrt(gate_chi2) * scale)
+    return _reweighted(fit, points_ck, points_c0, np.sqrt(gate_chi2) * scale, prior)
 
 
 def _reweighted(
-    fit: RansacResult, points_ck: np.ndarray, points_c0: np.ndarray, gate: np.ndarray
+    fit: RansacResult,
+    points_ck: np.ndarray,
+    points_c0: np.ndarray,
+    gate: np.ndarray,
+    prior: np.ndarray | None = None,
 ) -> RansacResult:
     """The RANSAC fit refined by iteratively reweighted least squares with Tukey's biweight
     (weight ``(1 - (r / gate)^2)^2``, zero beyond each feature's gate (N,)).
@@ -72,6 +97,8 @@ def _reweighted(
     for _ in range(_IRLS_ITERATIONS):
         r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
         w = np.clip(1.0 - (r / gate) ** 2, 0.0, None) ** 2
+        if prior is not None:
+            w = w * prior
         if np.count_nonzero(w) < 3:
             return fit
         T_next = kabsch(points_ck, points_c0, weights=w)

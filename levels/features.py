@@ -28,7 +28,14 @@ import numpy as np
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
 from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
-from omip_py.levels.features_allocation import Grid, allocate, cell_of, corner_candidates
+from omip_py.levels.features_allocation import (
+    Grid,
+    allocate,
+    cell_of,
+    corner_candidates,
+    image_noise_sigma,
+    noise_eigen,
+)
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -96,6 +103,7 @@ class FeatureTracker:
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
         self._evidence = np.zeros(0)
+        self._residual_sigma = math.inf
 
     # ------------------------------------------------------------------------------------------
     def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
@@ -295,6 +303,8 @@ class FeatureTracker:
 
         found, ok, residual = self._lk(prev_grey, grey, start, guess, c.lk_pyramid_levels)
         median = float(np.median(residual[ok])) if ok.any() else 0.0
+        # The mean absolute difference of two noisy patches is 2 sigma / sqrt(pi) where they match.
+        self._residual_sigma = median * math.sqrt(math.pi) / 2.0 if ok.any() else math.inf
         max_residual = max(c.residual_floor, c.residual_factor * median)
         ok &= residual <= max_residual
         found, points, ok = self._check(frame, mask, found, ok, reference)
@@ -326,6 +336,20 @@ class FeatureTracker:
             ok_back &= np.linalg.norm(back - start[cand], axis=1) <= c.fb_max_error_px
             candidate[cand[~ok_back]] = False
         return candidate, found[candidate], points[candidate], off[candidate]
+
+    def _corner_floors(self, grey: np.ndarray) -> tuple[float, float, float]:
+        """The corner thresholds of ``corner_candidates`` for this image: the pre-filter at the
+        detector's block, the floor over the tracker's window and the floor at the block (see
+        ``corner_noise_factor``)."""
+        c = self.config
+        sigma = min(image_noise_sigma(grey), self._residual_sigma)
+        window_cap = c.max_corner_eigen * noise_eigen(1.0, c.lk_window_px) / noise_eigen(
+            1.0, c.block_size)
+        block = min(c.corner_noise_factor * noise_eigen(sigma, c.block_size), c.max_corner_eigen)
+        window = min(c.corner_noise_factor * noise_eigen(sigma, c.lk_window_px), window_cap)
+        floor = c.min_corner_eigen
+        return max(floor, 0.5 * noise_eigen(sigma, c.block_size)), max(floor, window), max(
+            floor, block)
 
     def _grid(self, shape: tuple[int, int]) -> Grid:
         c = self.config
@@ -430,8 +454,8 @@ class FeatureTracker:
             taken = cv2.dilate(taken, np.ones((2 * d + 1, 2 * d + 1), np.uint8))
             det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
         corners, _ = corner_candidates(
-            grey, mask, det_mask, grid, c.quality_level, c.min_corner_eigen,
-            c.min_distance_px, c.block_size,
+            grey, mask, det_mask, grid, c.quality_level, *self._corner_floors(grey),
+            c.min_distance_px, c.block_size, c.lk_window_px,
         )
         if corners.shape[0] == 0:
             return empty

@@ -19,7 +19,52 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Grid", "corner_candidates", "cell_of", "allocate"]
+__all__ = ["Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen"]
+
+#: Largest ``cv2.cornerMinEigenVal`` (Sobel 3) of pure Gaussian grey-level noise of unit sigma
+#: over a 640x480 image, per block size: 3.4e-5 at 5 pixels, 1.9e-5 at 15; measured, it scales
+#: with sigma squared and falls with the block, as the block averages more pixels' noise.
+_NOISE_EIGEN_MAX = {3: 5.5e-5, 5: 3.4e-5, 7: 2.6e-5, 9: 2.2e-5, 11: 2.0e-5, 13: 1.95e-5,
+                    15: 1.9e-5}
+
+
+def noise_eigen(sigma: float, block_size: int) -> float:
+    """The strongest corner (``cv2.cornerMinEigenVal``, Sobel 3, ``block_size``) that grey-level
+    noise of ``sigma`` alone makes on a flat 640x480 image."""
+    sizes = np.array(sorted(_NOISE_EIGEN_MAX))
+    k = float(np.interp(block_size, sizes, [_NOISE_EIGEN_MAX[s] for s in sizes]))
+    return k * sigma**2
+
+
+def image_noise_sigma(grey: np.ndarray, stride: int = 4, block: int = 8) -> float:
+    """The grey-level noise of an image: Immerkaer's Laplacian-difference estimate, made robust.
+
+    The 3x3 mask [[1,-2,1],[-2,4,-2],[1,-2,1]] cancels smooth image structure and gives noise of
+    sigma a response of std 6 sigma (median magnitude 0.674 of that for Gaussian noise). Fine
+    texture passes the mask too, so the estimate is taken where the image is flattest: the
+    median magnitude within blocks of ``block`` x ``block`` samples, and of those the 20th
+    percentile. Evaluated on every ``stride``-th pixel; quantisation to integers leaves at least
+    0.29 (1/sqrt(12)).
+    """
+    g = np.asarray(grey, dtype=np.float32)
+    h, w = g.shape
+    if h < 3 or w < 3:
+        return 0.29
+    # Rows i-1, i, i+1 of every stride-th row i, then the same along the columns (views).
+    n_r, n_c = (h - 2 + stride - 1) // stride, (w - 2 + stride - 1) // stride
+    rows = [g[d : d + stride * n_r : stride] for d in range(3)]
+    d2 = rows[0] - 2 * rows[1] + rows[2]
+    cols = [d2[:, d : d + stride * n_c : stride] for d in range(3)]
+    r = np.abs(cols[0] - 2 * cols[1] + cols[2])
+    br, bc = r.shape[0] // block, r.shape[1] // block
+    if br * bc >= 4:
+        tiles = r[: br * block, : bc * block].reshape(br, block, bc, block).swapaxes(1, 2)
+        level = float(np.percentile(np.median(tiles.reshape(br * bc, -1), axis=1), 20))
+    else:
+        level = float(np.median(r))
+    # The 20th percentile of 64-sample medians lies at 0.874 of the noise's own median (measured
+    # on pure Gaussian noise, sigma 1-3).
+    return max(level / (0.874 * 0.6745 * 6.0), 1.0 / np.sqrt(12.0))
 
 
 @dataclass(frozen=True)
@@ -64,15 +109,22 @@ def corner_candidates(
     grid: Grid,
     quality_level: float,
     min_eigen: float,
+    min_window_eigen: float,
+    strong_eigen: float,
     min_distance_px: float,
     block_size: int,
+    window_px: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Shi-Tomasi corners whose strength passes their cell's threshold.
+    """Shi-Tomasi corners whose strength passes their cell's threshold and whose tracking window
+    is textured above the image noise.
 
     The threshold of a cell is ``quality_level`` times the strongest minimum eigenvalue of the
-    structure tensor on its trackable pixels, and never below ``min_eigen`` (so that image noise
-    on a bare surface is not taken for texture). Corners keep ``min_distance_px`` from each other
-    (``cv2.goodFeaturesToTrack``'s greedy rule, strongest first).
+    structure tensor on its trackable pixels, and never below ``min_eigen``. Corners keep
+    ``min_distance_px`` from each other (``cv2.goodFeaturesToTrack``'s greedy rule, strongest
+    first). Whether a corner can be tracked is a property of the tracker's window as much as of
+    the detector's small block: a blurred or faint texture has weak corners at ``block_size`` but
+    a well-conditioned window (Shi and Tomasi's criterion). With ``window_px`` a corner is kept
+    when it reaches ``strong_eigen`` at ``block_size`` or ``min_window_eigen`` over the window.
 
     Args:
         grey: (H, W) uint8 image.
@@ -80,9 +132,12 @@ def corner_candidates(
         detect: (H, W) uint8 mask of the pixels where new corners may be placed.
         grid: the cells.
         quality_level: threshold relative to the cell's strongest corner.
-        min_eigen: absolute threshold (OpenCV's normalised minimum eigenvalue).
+        min_eigen: absolute threshold at ``block_size`` (OpenCV's normalised minimum eigenvalue).
+        min_window_eigen: least minimum eigenvalue over the tracker's window...
+        strong_eigen: ... unless the corner reaches this at ``block_size``.
         min_distance_px: least distance between two candidates.
-        block_size: structure-tensor window (pixels).
+        block_size: structure-tensor window (pixels) of the detector.
+        window_px: the tracker's window (pixels); 0: no noise test beyond ``min_eigen``.
 
     Returns:
         pixels (K, 2) float32 and relative strengths (K,) float32 (a corner's strength over the
@@ -113,6 +168,11 @@ def corner_candidates(
     rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, grid.height - 1)
     strength = eig[rows, cols]
     keep = strength >= thresh[cell_of(grid, pixels)]
+    if window_px > 0 and keep.any():
+        # Textured above the noise at the detector's scale (fine texture) or over the tracker's
+        # window (blurred or faint texture, whose small-block corners are weak).
+        win = np.asarray(cv2.cornerMinEigenVal(grey, window_px, ksize=3))
+        keep &= (strength >= strong_eigen) | (win[rows, cols] >= min_window_eigen)
     pixels, rows, cols = pixels[keep], rows[keep], cols[keep]
     # Ranked by strength relative to the strongest corner within a cell's size around each: a
     # weakly textured surface sharing a cell with a busy one still offers its best corners first.

@@ -240,6 +240,7 @@ class RigidBodyLevel:
             c.camera_min_features,
             c.gate_chi2,
             c.feature_model_std_m,
+            c.camera_coverage_cell,
         )
         return prior if fit is None else fit.T
 

@@ -149,11 +149,21 @@ def _births_in_segment(
         if _rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
             continue
         birth = _trajectory(
-            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config, rng
+            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config, rng,
+            _inlier_distance(covs[w0, inl] + covs[-1, inl], config),
         )
         if birth is not None:
             out.append(birth)
     return out
+
+
+def _inlier_distance(S: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
+    """Each feature's inlier distance (K,) for a difference of two measurements of covariance
+    S (K, 3, 3): ``ransac_threshold_m``, or the chi-square gate on its largest std if that is
+    larger. Far away, depth noise alone exceeds a fixed centimetre (a pane 2.75 m away, 2 cm std
+    in depth, never had a feature inside 1 cm through a 20-frame window, and was never born)."""
+    std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
+    return np.maximum(config.ransac_threshold_m, np.sqrt(config.gate_chi2) * std)
 
 
 def link_distance(points: np.ndarray, config: RigidBodiesConfig) -> float:
@@ -232,11 +242,13 @@ def _trajectory(
     stamps: dict[int, float],
     config: RigidBodiesConfig,
     rng: np.random.Generator,
+    inlier_m: np.ndarray | None = None,
 ) -> Birth | None:
     """Fit the pose at every frame of the window from ``w0``, drop features inconsistent with it
-    anywhere, then carry the trajectory back over the earlier frames in which enough of the
-    features were tracked: the motion the part already made before the window (its young features
-    were detected during the motion) belongs to the body. The body frame is camera0 at the first
+    anywhere (further than ``inlier_m`` (K,), default ``ransac_threshold_m``, from it), then
+    carry the trajectory back over the earlier frames in which enough of the features were
+    tracked: the motion the part already made before the window (its young features were
+    detected during the motion) belongs to the body. The body frame is camera0 at the first
     frame of the trajectory, before which the body is taken to be at rest."""
     good = np.ones(len(ids), bool)
     W = len(frames) - w0
@@ -251,7 +263,8 @@ def _trajectory(
                 poses[w] = poses[w - 1]
         pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], p_w[0]) + poses[:, None, :3, 3]
         err = np.linalg.norm(p_w - pred, axis=2)
-        bad = np.nanmax(np.where(pr_w, err, 0.0), axis=0) > config.ransac_threshold_m
+        limit = config.ransac_threshold_m if inlier_m is None else inlier_m
+        bad = np.nanmax(np.where(pr_w, err, 0.0), axis=0) > limit
         good &= ~bad
         if good.sum() < config.min_features:
             return None

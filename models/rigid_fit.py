@@ -91,6 +91,7 @@ def ransac_rigid(
     rng: np.random.Generator,
     min_spread: float = 0.01,
     scale: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
 ) -> RansacResult:
     """RANSAC over 3-point Kabsch fits, then least-squares refinement on the consensus set.
 
@@ -104,6 +105,8 @@ def ransac_rigid(
             centred triangle) are degenerate and skipped.
         scale: optional per-correspondence factor (N,) of the threshold (e.g. each point's noise
             std, with ``threshold`` then in standard deviations).
+        weights: optional support (N,) each correspondence lends the sample it agrees with
+            (default 1 each: the consensus is the largest inlier count).
 
     Returns:
         The best transform, its inliers and their rms residual.
@@ -129,9 +132,14 @@ def ransac_rigid(
     err2 = ((pred - Q[None]) ** 2).sum(axis=2)
     thr2 = threshold**2 * (np.ones(n) if scale is None else np.asarray(scale, float) ** 2)
     inl = err2 < thr2
-    counts = inl.sum(axis=1)
-    # Among samples of equal support, the one with the smallest truncated residual wins.
-    cost = np.minimum(err2 / thr2, 1.0).sum(axis=1)
+    if weights is None:
+        counts = inl.sum(axis=1)
+        # Among samples of equal support, the one with the smallest truncated residual wins.
+        cost = np.minimum(err2 / thr2, 1.0).sum(axis=1)
+    else:
+        w = np.asarray(weights, dtype=float)
+        counts = inl.astype(float) @ w
+        cost = np.minimum(err2 / thr2, 1.0) @ w
     best = int(np.lexsort((cost, -counts))[0])
     inliers = inl[best]
     T = np.eye(4)

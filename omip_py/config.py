@@ -43,7 +43,8 @@ class FeaturesConfig:
 
     Allocation policy, in order: (1) coverage -- every image cell (``grid_columns`` x
     ``grid_rows``) is topped up to its quota, its share of the trackable area, with corners above
-    a threshold relative to the cell (``quality_level``, ``min_corner_eigen``), the cells
+    a threshold relative to the cell (``quality_level``) and to the image noise
+    (``corner_noise_factor``), the cells
     furthest under their quota first; (2) density -- within a cell, the candidates with the
     fewest existing features around them in 3D come first, and over-dense features and
     candidates are culled or skipped (``density_*``), density being measured against the
@@ -80,11 +81,22 @@ class FeaturesConfig:
     """Shi-Tomasi quality level, relative to the CELL: a corner weaker than this fraction of the
     strongest corner on its cell's trackable pixels is ignored, so that a weakly textured door
     beside a busy wall still gets corners."""
-    min_corner_eigen: float = 4e-4
+    corner_noise_factor: float = 3.0
+    """A corner is kept only where the image is textured this many times above the strongest
+    corner that its own grey-level noise makes, at the detector's ``block_size`` (fine texture)
+    or over the tracker's window ``lk_window_px`` (blurred or faint texture, whose small-block
+    corners are weak but whose windows are well conditioned: Shi and Tomasi's criterion). The
+    noise is measured on every frame: the smaller of the image's flattest blocks' Laplacian
+    response (``features_allocation.image_noise_sigma``) and the median LK residual of the
+    previous frame's tracks; both only overstate it (fine texture, interpolation)."""
+    max_corner_eigen: float = 4e-4
+    """The noise-relative floor at ``block_size`` is never above this (nor the window's above
+    its noise-scaled equivalent): a corner this strong is texture for any sensor noise up to a
+    sigma of 3 grey levels, whose strongest corner on a flat 640x480 image is 3.3e-4, however
+    much fine texture makes the noise look larger. Full-contrast texture reaches 0.02-0.06."""
+    min_corner_eigen: float = 1e-5
     """Absolute floor of a corner's strength (OpenCV's normalised minimum eigenvalue of the
-    structure tensor, ``cv2.cornerMinEigenVal``), so that a bare cell's sensor noise is not taken
-    for texture: grey-level noise of sigma 3 on a flat 640x480 image peaks at 3.3e-4 (2e-4 at
-    its 99.9th percentile); a full-contrast texture's corners reach 0.02-0.06."""
+    structure tensor, ``cv2.cornerMinEigenVal``) for images without noise."""
     min_distance_px: float = 8.0
     """Minimum pixel distance between features, new ones and existing ones alike."""
     block_size: int = 5
@@ -304,6 +316,11 @@ class RigidBodiesConfig:
     """Inlier distance of the camera-motion RANSAC over the static features."""
     camera_min_features: int = 12
     """Fewer static inliers than this and the camera pose is extrapolated (constant velocity)."""
+    camera_coverage_cell: float = 0.1
+    """The camera's consensus is the largest share of the VIEW, not of the features: each static
+    feature weighs 1 / the features in its cell of viewing directions, cells this wide in x/z and
+    y/z (0.1: about 50 px at fx = 525). A finely textured part holding most features in front
+    of plain walls then cannot carry the camera with it when it moves; 0 counts features."""
 
 
 # ---------------------------------------------------------------------------------------------
