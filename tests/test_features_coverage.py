@@ -126,3 +126,36 @@ def test_random_fronts_and_walls_each_get_their_share():
         assert best >= max(0.6 * share * 300, BIRTH_MINIMUM), (seed, share, counts)
     # At rest, before any motion, the fronts hold about their share too.
     assert np.median(at_rest) > 0.8, at_rest
+
+
+@pytest.mark.parametrize("look", [(3.0, 0.25), (2.5, 0.2)])
+def test_a_blurred_low_contrast_scene_still_gets_its_features(look):
+    # Every surface blurred (2.5-3 px) and of 20-25 % contrast, noise sigma 1.7: at the
+    # detector's 5-pixel block almost every corner is under 4e-4 (an absolute floor there left
+    # 35 corners in the whole image, most on the front's border), while the 15-pixel tracking
+    # windows are well textured.
+    planes = Planes(fg_rect=(200, 140, 440, 340), noise=1.7, fg_texture=look, bg_texture=look)
+    fs = FeatureTracker().correct(planes.frame(0), None)
+    share = planes.labels(0).mean()
+    assert len(fs) == 300
+    assert on_front(planes, 0, fs.pixels).sum() >= 0.6 * share * 300
+
+
+def test_sensor_noise_on_a_flat_wall_is_not_taken_for_texture():
+    # A flat wall with noise of sigma 3 and a textured front: the wall gets no features.
+    planes = Planes(fg_rect=(200, 140, 440, 340), noise=3.0, fg_texture=(1.2, 1.0),
+                    bg_texture=(1.2, 0.0))
+    fs = FeatureTracker().correct(planes.frame(0), None)
+    assert len(fs) > 30
+    assert (~on_front(planes, 0, fs.pixels)).sum() <= 2
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 3.0])
+def test_the_image_noise_is_measured_where_the_image_is_flattest(sigma):
+    from omip_py.levels.features_allocation import image_noise_sigma
+
+    rng = np.random.default_rng(int(sigma * 10))
+    yy, xx = np.mgrid[0:480, 0:640]
+    smooth = 100 + 40 * np.sin(xx / 60.0) * np.cos(yy / 45.0)
+    grey = np.clip(smooth + rng.normal(0.0, sigma, smooth.shape), 0, 255).astype(np.uint8)
+    assert abs(image_noise_sigma(grey) - sigma) < 0.15 * sigma + 0.1

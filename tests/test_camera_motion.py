@@ -1,0 +1,59 @@
+"""The camera's pose from the static features: the view's majority, not the features'."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from omip_py.levels.camera_motion import coverage_weights, estimate_camera_pose
+from omip_py.models import se3
+
+
+def _scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A wall of 30 features spread over the whole view 2 m away, and a finely textured drawer
+    front of 200 features covering a small patch of it 1.2 m away."""
+    wall = np.column_stack([rng.uniform(-1.1, 1.1, 30), rng.uniform(-0.8, 0.8, 30),
+                            np.full(30, 2.0)])
+    front = np.column_stack([rng.uniform(-0.12, 0.12, 200), rng.uniform(-0.08, 0.08, 200),
+                             np.full(200, 1.2)])
+    return wall, front
+
+
+def _estimate(wall, front, T_true, moved, cell, rng):
+    """Camera pose from the features seen again after the camera moved by ``T_true`` (camera0
+    from camera k) and the drawer was pulled by ``moved`` (m, along the camera's z)."""
+    points_c0 = np.vstack([wall, front])
+    T_ck_c0 = se3.inverse(T_true)
+    front_now = front + np.array([0.0, 0.0, -moved])
+    points_ck = se3.transform_points(T_ck_c0, np.vstack([wall, front_now]))
+    points_ck = points_ck + rng.normal(0.0, 0.002, points_ck.shape)
+    covs = np.tile(np.eye(3) * 0.002**2, (len(points_ck), 1, 1))
+    return estimate_camera_pose(points_c0, points_ck, covs, 0.02, 200,
+                                np.random.default_rng(0), 12, 11.34, 0.002,
+                                coverage_cell=cell)
+
+
+def test_a_part_holding_most_features_does_not_carry_the_camera():
+    rng = np.random.default_rng(3)
+    wall, front = _scene(rng)
+    T_true = se3.exp(np.array([0.0, 0.01, 0.0, 0.02, 0.0, 0.01]))
+    fit = _estimate(wall, front, T_true, 0.05, 0.1, rng)
+    assert fit is not None
+    moved, turned = se3.pose_error(fit.T, T_true)
+    assert moved < 0.005 and np.degrees(turned) < 0.3, (moved, np.degrees(turned))
+    # counted per feature, the drawer's 200 features win and the camera follows the drawer
+    fit = _estimate(wall, front, T_true, 0.05, 0.0, rng)
+    assert fit is not None
+    moved, _ = se3.pose_error(fit.T, T_true)
+    assert moved > 0.03
+
+
+def test_every_occupied_cell_of_the_view_weighs_one():
+    rng = np.random.default_rng(5)
+    wall, front = _scene(rng)
+    w = coverage_weights(np.vstack([wall, front]), 0.1)
+    assert np.all(w > 0) and np.all(w <= 1.0)
+    key = np.floor(np.vstack([wall, front])[:, :2] / np.vstack([wall, front])[:, 2:] / 0.1)
+    cells = {tuple(k) for k in key.astype(int).tolist()}
+    assert np.isclose(w.sum(), len(cells))
+    # the front's 200 features share a few cells: together they weigh far less than the wall
+    assert w[30:].sum() < 0.5 * w[:30].sum()
