@@ -36,6 +36,7 @@ from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
+from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
 from omip_py.models.rigid_fit import ransac_rigid
@@ -121,7 +122,8 @@ class RigidBodyLevel:
 
     Args:
         config: the level's settings (defaults when None).
-        segmentation: settings of the AVPED segmenter that seeds new bodies.
+        segmentation: settings of the segmenter that seeds new bodies (a
+            ``SegmentationConfig`` picks the method; a plain ``AvpedConfig`` is AVPED).
         static_camera: take the camera pose as the identity when no ``T_c0_ck`` is given.
         segmenter: an online segmenter to use instead of AVPED (any ``Segmenter``).
     """
@@ -137,7 +139,7 @@ class RigidBodyLevel:
         self.config = config or RigidBodiesConfig()
         self.static_camera = static_camera
         if segmenter is None:
-            segmenter = AvpedSegmenter(segmentation or AvpedConfig())
+            segmenter = make_segmenter(segmentation)
         self._segmenter: Segmenter = segmenter
         c = self.config
         self._noise = MotionNoise(

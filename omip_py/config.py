@@ -25,6 +25,11 @@ __all__ = [
     "FeaturesConfig",
     "RigidBodiesConfig",
     "AvpedConfig",
+    "LleConfig",
+    "SubspaceConfig",
+    "DelaunayConfig",
+    "SegmentationConfig",
+    "SEGMENTATION_METHODS",
     "JointsConfig",
     "PipelineConfig",
     "Config",
@@ -386,6 +391,125 @@ class AvpedConfig:
     """Seed of the eigen-solvers' start vectors (the only random choice of the segmenter)."""
 
 
+@dataclass(frozen=True)
+class LleConfig:
+    """LLE k-wise spectral segmentation (levels/segmentation/lle.py, seed "robust spectral 3D
+    body-part segmentation along time"); defaults from the paper unless noted."""
+
+    neighbours: int = 10
+    """Neighbours k of the locally linear embedding (the paper's example: k = 10, d = 3)."""
+    dimensions: int = 3
+    """Least dimension d of the embedding; it grows to the number of segments (section 5.2:
+    d close to the expected number of clusters works best)."""
+    regularisation: float = 1e-3
+    """Tikhonov term of the local Gram matrices, relative to their trace (LLE's usual choice
+    when k exceeds the input dimension)."""
+    window_frames: int = 60
+    """Frames of trajectory each point's LLE input spans (not in the paper, which embeds one
+    frame's shape: a window of 1 frame is the paper's input)."""
+    samples: int = 12
+    """Frames sampled evenly in the window for the input vectors."""
+    motion_weight: float = 3.0
+    """Weight of a point's displacements over the window against its current position in the
+    LLE input: x(t) and motion_weight * (x(s) - x(t)) for the sampled s (not in the paper,
+    whose voxel shapes carry no motion)."""
+    triads_per_pair: int = 12
+    """Third points sampled per pair for the clique averaging of the 3-wise hypergraph (the
+    paper approximates it by least squares over all triads; sampling is Agarwal et al.'s)."""
+    max_segments: int = 12
+    """No more clusters than this."""
+    min_segment_points: int = 10
+    """A cluster with fewer points is absorbed by the segment whose motion explains its points
+    best."""
+    merge_sigmas: float = 3.0
+    """Two segments merge when one rigid motion explains both over the window: the 90th
+    percentile of their points' rms residual stays below this many noise standard deviations
+    (not in the paper: its clusters follow the shape, a rigid part may span several)."""
+    depth_noise: float = 1.5e-3
+    """k of the depth noise model sigma_z = k z^2 (m^-1) of the points' third coordinate."""
+    lateral_noise: float = 1e-3
+    """Lateral noise per metre of depth."""
+    noise_floor_m: float = 1e-3
+    """Tracking noise added to every point's sigma whatever its depth (m)."""
+    seed: int = 0
+    """Seed of the triad sampling (the only random choice of the segmenter)."""
+
+
+@dataclass(frozen=True)
+class SubspaceConfig:
+    """Trajectory-subspace segmentation by Local Subspace Affinity (levels/segmentation/
+    subspace.py; Yan and Pollefeys' LSA, the best of the three methods of the multi-view stereo
+    seed); defaults from LSA unless noted."""
+
+    neighbours: int = 8
+    """Nearest trajectories (by angle) spanning each point's local subspace."""
+    max_local_rank: int = 4
+    """Largest local subspace dimension: the trajectories of one rigid body span rank 4
+    ([R_t t_t] [p; 1]); smaller ranks are chosen by the noise level (planar patches: 3)."""
+    window_frames: int = 60
+    """Frames of trajectory in the trajectory matrix (the paper keeps every frame; a sliding
+    window makes the segmenter online)."""
+    samples: int = 15
+    """Frames sampled evenly in the window (rows of the trajectory matrix: 3 per frame)."""
+    homogeneous_m: float = 0.4
+    """Constant coordinate (m) appended to every trajectory row. With a static camera the static
+    body's trajectories span rank 3, nested in the span of any body that only translates; the
+    constant makes every rigid body rank 4 (not in LSA)."""
+    groups: int = 10
+    """Groups of the spectral clustering, more than the parts expected: groups of one rigid
+    body are merged again by their common motion (LSA takes the number as known)."""
+    min_segment_points: int = 10
+    """A group with fewer points is absorbed by the segment whose motion explains it best."""
+    merge_sigmas: float = 3.0
+    """Two segments merge when one rigid motion explains both over the window (as in
+    ``[segmentation.lle]``): local subspaces of planar patches on different planes of one body
+    differ, so the spectral groups can split a rigid body (not in LSA)."""
+    depth_noise: float = 1.5e-3
+    """k of the depth noise model sigma_z = k z^2 (m^-1) of the points' third coordinate."""
+    lateral_noise: float = 1e-3
+    """Lateral noise per metre of depth."""
+    noise_floor_m: float = 1e-3
+    """Tracking noise added to every point's sigma whatever its depth (m)."""
+
+
+@dataclass(frozen=True)
+class DelaunayConfig:
+    """Delaunay edge-deviation baseline (levels/segmentation/delaunay.py, seed 002)."""
+
+    threshold_m: float = 0.02
+    """Std of an edge's 3D length (m) from which it is non-rigid (the paper: 20 mm)."""
+    min_history: int = 10
+    """Frames both ends of an edge must have been seen together for it to be judged."""
+
+
+SEGMENTATION_METHODS = ("avped", "lle", "subspace", "delaunay")
+"""The segmenters that can seed bodies (``[segmentation] method``)."""
+
+
+@dataclass(frozen=True)
+class SegmentationConfig(AvpedConfig):
+    """The segmentation that seeds new bodies: the method, AVPED's settings (in the table
+    itself) and the other methods' settings (sub-tables)."""
+
+    method: str = "avped"
+    """Segmenter of the free and static features: "avped" (seed 000, the default), "lle" (LLE
+    k-wise spectral clustering), "subspace" (local subspace affinity of trajectories) or
+    "delaunay" (the Delaunay edge baseline); the settings above are AVPED's."""
+    lle: LleConfig = field(default_factory=LleConfig)
+    """Settings of method "lle"."""
+    subspace: SubspaceConfig = field(default_factory=SubspaceConfig)
+    """Settings of method "subspace"."""
+    delaunay: DelaunayConfig = field(default_factory=DelaunayConfig)
+    """Settings of method "delaunay"."""
+
+    def __post_init__(self) -> None:
+        if self.method not in SEGMENTATION_METHODS:
+            raise ConfigError(
+                f"[segmentation] method must be one of {', '.join(SEGMENTATION_METHODS)}, "
+                f"got {self.method!r}"
+            )
+
+
 # ---------------------------------------------------------------------------------------------
 # Level 3: joints (levels/joints.py)
 # ---------------------------------------------------------------------------------------------
@@ -514,7 +638,7 @@ class Config:
 
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
     rigid_bodies: RigidBodiesConfig = field(default_factory=RigidBodiesConfig)
-    segmentation: AvpedConfig = field(default_factory=AvpedConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     joints: JointsConfig = field(default_factory=JointsConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
@@ -535,6 +659,13 @@ def _build(cls: type, table: dict[str, Any], where: str) -> Any:
     kwargs: dict[str, Any] = {}
     for key, value in table.items():
         default = getattr(cls(), key)
+        if dataclasses.is_dataclass(default):
+            if not isinstance(value, dict):
+                raise ConfigError(f"[{where}.{key}] must be a table")
+            kwargs[key] = _build(type(default), value, f"{where}.{key}")
+            continue
+        if isinstance(default, str) and not isinstance(value, str):
+            raise ConfigError(f"[{where}] {key} must be a string, got {value!r}")
         if isinstance(default, bool) and not isinstance(value, bool):
             raise ConfigError(f"[{where}] {key} must be true or false, got {value!r}")
         if isinstance(default, (int, float)) and not isinstance(default, bool):
@@ -603,12 +734,28 @@ def describe_fields() -> list[tuple[str, str, Any, str]]:
                 and isinstance(nxt.value.value, str)
             ):
                 docs[(node.name, stmt.target.id)] = " ".join(nxt.value.value.split())
-    rows = []
-    for table in dataclasses.fields(Config):
-        cls = table.default_factory().__class__  # type: ignore[misc]
+    rows: list[tuple[str, str, Any, str]] = []
+
+    def meaning_of(cls: type, name: str) -> str:
+        # An inherited setting is documented in the class that declares it.
+        for base in cls.__mro__:
+            if (base.__name__, name) in docs:
+                return docs[(base.__name__, name)]
+        return ""
+
+    def add(table: str, cls: type) -> None:
+        nested = []
         for f in dataclasses.fields(cls):
-            meaning = docs.get((cls.__name__, f.name), "")
-            rows.append((table.name, f.name, getattr(cls(), f.name), meaning))
+            default = getattr(cls(), f.name)
+            if dataclasses.is_dataclass(default):
+                nested.append((f"{table}.{f.name}", type(default)))
+                continue
+            rows.append((table, f.name, default, meaning_of(cls, f.name)))
+        for name, sub in nested:
+            add(name, sub)
+
+    for table in dataclasses.fields(Config):
+        add(table.name, table.default_factory().__class__)  # type: ignore[misc]
     return rows
 
 
@@ -622,7 +769,10 @@ def config_toml(config: Config | None = None) -> str:
         if table != current:
             lines.append(f"\n[{table}]")
             current = table
-        value = values[table][name]
+        scope: Any = values
+        for part in table.split("."):
+            scope = scope[part]
+        value = scope[name]
         lines.append(f"# {meaning}")
         if value is None:
             lines.append(f"# {name} = (not set)")
@@ -644,7 +794,10 @@ def config_markdown() -> str:
     titles = {
         "features": "Level 1, features",
         "rigid_bodies": "Level 2, rigid bodies",
-        "segmentation": "AVPED segmentation (body birth)",
+        "segmentation": "segmentation (body birth): the method, and AVPED's settings",
+        "segmentation.lle": "LLE k-wise spectral segmentation (method \"lle\")",
+        "segmentation.subspace": "trajectory-subspace segmentation (method \"subspace\")",
+        "segmentation.delaunay": "Delaunay edge baseline (method \"delaunay\")",
         "joints": "Level 3, joints",
         "pipeline": "Pipeline",
     }
