@@ -356,7 +356,7 @@ class WindowSegmenter:
             frames = self._window.sample_frames(self._samples)
             X, seen = self._window.trajectories(ids, frames)
             sigma = point_sigma(self._X, *self._noise)
-            full = seen.all(axis=0)
+            full: np.ndarray = np.asarray(seen.all(axis=0), dtype=bool)
             comp = np.zeros(n, dtype=np.int64)
             if full.sum() >= 2 * self._min_points and frames.size >= 2:
                 comp[full] = self._cluster(X[:, full], sigma[full], ids[full])
