@@ -68,7 +68,10 @@ from omip_py.levels.segmentation.avped import AvpedSegmenter  # noqa: E402
 from omip_py.levels.segmentation.base import Segmentation  # noqa: E402
 from omip_py.levels.segmentation.chain import articulated_chain  # noqa: E402
 from omip_py.levels.segmentation.delaunay import DelaunaySegmenter  # noqa: E402
+from omip_py.levels.segmentation.lle import LleSegmenter  # noqa: E402
 from omip_py.levels.segmentation.metrics import segmentation_scores  # noqa: E402
+from omip_py.levels.segmentation.subspace import SubspaceSegmenter  # noqa: E402
+from omip_py.models.joint_from_segments import joint_from_segments  # noqa: E402
 from omip_py.synth import SynthOptions, list_scenes, point_tracks  # noqa: E402
 
 DEPTH_NOISE = 1.5e-3
@@ -85,11 +88,13 @@ class Tracks:
         ids: per frame the (M_f,) ids of the points alive.
         points: per frame their (M_f, 3) positions in the camera frame.
         labels: per frame their (M_f,) true parts.
+        outliers: ids of outlier tracks, left out of the scores.
     """
 
     ids: list[np.ndarray]
     points: list[np.ndarray]
     labels: list[np.ndarray]
+    outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def n_frames(self) -> int:
@@ -98,6 +103,27 @@ class Tracks:
     @property
     def n_parts(self) -> int:
         return int(np.unique(self.labels[-1]).size)
+
+    def with_outliers(self, share: float, step_m: float = 0.01, seed: int = 0) -> Tracks:
+        """The same tracks with ``share`` of the ids made outliers: from their second frame on,
+        each drifts by an independent random walk of ``step_m`` (m rms per axis) a frame, as a
+        feature sliding along an edge does; ``outliers`` lists their ids."""
+        rng = np.random.default_rng(seed)
+        every = np.unique(np.concatenate(self.ids))
+        bad = rng.choice(every, size=int(round(share * every.size)), replace=False)
+        drift: dict[int, np.ndarray] = {}
+        pts = []
+        for i, p in zip(self.ids, self.points, strict=True):
+            p = p.copy()
+            for k in np.flatnonzero(np.isin(i, bad)).tolist():
+                key = int(i[k])
+                if key in drift:
+                    drift[key] = drift[key] + step_m * rng.standard_normal(3)
+                else:
+                    drift[key] = np.zeros(3)
+                p[k] += drift[key]
+            pts.append(p)
+        return Tracks(self.ids, pts, self.labels, outliers=bad)
 
     def moved(self, camera: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> Tracks:
         """The same points seen from a moving camera: frame f's points mapped by camera(f) =
@@ -143,9 +169,11 @@ def scene_tracks(name: str, frames: int, n_points: int, noise: bool, lost: float
 def chain_tracks(**kwargs) -> Tracks:
     """Tracks of ``articulated_chain(**kwargs)``; with no motion (``amplitude_deg=0``) the truth
     is one segment."""
+    share = kwargs.pop("outliers", 0.0)
     c = articulated_chain(**kwargs)
     labels = c.labels if kwargs.get("amplitude_deg", 1.0) else np.zeros_like(c.labels)
-    return Tracks(list(c.ids), list(c.points), list(labels))
+    tracks = Tracks(list(c.ids), list(c.points), list(labels))
+    return tracks.with_outliers(share) if share else tracks
 
 
 def camera_motion(tracks: Tracks) -> Callable[[int], tuple[np.ndarray, np.ndarray]]:
@@ -204,7 +232,8 @@ def run(make: Callable[[], object], tracks: Tracks, every: int) -> Result:
                for (_, a), (fb, b) in zip(steady[:-1], steady[1:], strict=True)]
     end = [c for f, c in changes if 3 * f >= 2 * tracks.n_frames]
     final = calls[-1][1]
-    return Result(final, segmentation_scores(tracks.labels[-1], final.labels),
+    inl = ~np.isin(final.ids, tracks.outliers)
+    return Result(final, segmentation_scores(tracks.labels[-1][inl], final.labels[inl]),
                   float(np.mean([c for _, c in changes])) if changes else 0.0,
                   float(np.mean(end)) if end else 0.0, update_ms[1:], segment_ms)
 
@@ -212,12 +241,16 @@ def run(make: Callable[[], object], tracks: Tracks, every: int) -> Result:
 class Bench:
     """The segmenters compared and the timings collected over every run."""
 
-    def __init__(self, every: int, delaunay_mm: Sequence[float], n_points: int) -> None:
+    def __init__(self, every: int, delaunay_mm: Sequence[float], n_points: int,
+                 methods: Sequence[str] = ("avped", "lle", "subspace", "delaunay")) -> None:
         self.every = every
         self.n_points = n_points
-        self.makers: dict[str, Callable[[], object]] = {"avped": AvpedSegmenter}
-        for mm in delaunay_mm:
-            self.makers[f"delaunay{mm:g}"] = lambda mm=mm: DelaunaySegmenter(mm / 1000.0)
+        known: dict[str, Callable[[], object]] = {
+            "avped": AvpedSegmenter, "lle": LleSegmenter, "subspace": SubspaceSegmenter}
+        self.makers = {k: v for k, v in known.items() if k in methods}
+        if "delaunay" in methods:
+            for mm in delaunay_mm:
+                self.makers[f"delaunay{mm:g}"] = lambda mm=mm: DelaunaySegmenter(mm / 1000.0)
         self.update_ms: dict[str, list[float]] = {k: [] for k in self.makers}
         self.segment_ms: dict[str, list[float]] = {k: [] for k in self.makers}
 
@@ -261,13 +294,16 @@ class Bench:
 
 def scenes_table(bench: Bench, names: Sequence[str], frames: int, n_points: int,
                  once: bool) -> None:
-    conditions = (("clean", False, 0.0), ("noisy", True, 0.0), ("noisy+1%lost", True, 0.01))
+    conditions = (("clean", False, 0.0), ("noisy", True, 0.0), ("noisy+1%lost", True, 0.01),
+                  ("noisy+10%outl", True, -1.0))
     print(f"Table 1. Synthetic scenes, {frames} frames, {n_points} points alive, segment every "
           f"{bench.every} frames; F at the last frame")
     print(bench.header("scene  tracks", 21, once))
     for name in names:
         for label, noise, lost in conditions:
-            tracks = scene_tracks(name, frames, n_points, noise, lost)
+            tracks = scene_tracks(name, frames, n_points, noise, max(lost, 0.0))
+            if lost < 0:
+                tracks = tracks.with_outliers(0.1)
             res = bench.run_all(tracks)
             one = bench.once(tracks) if once else None
             print((f"{name:7s} {label:13s}" + bench.cells(res, tracks.n_parts, one)).rstrip(),
@@ -284,6 +320,9 @@ CHAINS = (
     ("4 parts, 1% lost", dict(n_parts=4, lost_per_frame=3)),
     ("5 parts, 1% lost", dict(n_parts=5, lost_per_frame=3)),
     ("4 parts, noiseless", dict(n_parts=4, depth_noise=0.0, lateral_noise=0.0)),
+    ("2 parts", dict(n_parts=2)),
+    ("2 parts, 10% outliers", dict(n_parts=2, outliers=0.1)),
+    ("4 parts, 10% outliers", dict(n_parts=4, outliers=0.1)),
     ("static (4 parts still)", dict(n_parts=4, amplitude_deg=0.0)),
 )
 
@@ -370,6 +409,90 @@ def scaling_table(sizes: Sequence[int], frames: int) -> None:
         print(f"{n:6d} {np.median(times[1:]):10.1f} {ms:11.1f} {out.n_segments:9d}")
 
 
+def _prismatic_pair(n_frames: int, moving: bool, seed: int = 0) -> tuple[np.ndarray, ...]:
+    """A static box of points and a drawer-like box sliding 20 cm along u, noisy as the chains
+    (depth-dependent), optionally seen from the chains' moving camera: trajectories of both
+    sets (F, N, 3) in each camera frame, the axis u and a point, both in frame 0."""
+    rng = np.random.default_rng(seed)
+    A = rng.random((120, 3)) * [1.0, 0.5, 0.6] + [-0.5, -0.2, 1.2]
+    B = rng.random((80, 3)) * [0.3, 0.2, 0.2] + [0.0, -0.1, 1.0]
+    u = np.array([0.3, 0.0, -1.0]) / np.linalg.norm([0.3, 0.0, -1.0])
+    q = 0.2 * np.sin(0.5 * np.pi * np.linspace(0.0, 1.0, n_frames)) ** 2
+    a, b = [], []
+    for f in range(n_frames):
+        R, t = np.eye(3), np.zeros(3)
+        if moving:
+            sf = f / max(n_frames - 1, 1)
+            R = _rot(np.array([0.2, 1.0, 0.1]), np.deg2rad(12.0) * np.sin(2 * np.pi * sf))
+            t = np.array([0.15 * np.sin(2 * np.pi * sf), 0.05 * sf, 0.2 * sf])
+        for P, out in ((A, a), (B + q[f] * u, b)):
+            X = P @ R.T + t
+            z = X[:, 2:3]
+            sigma = np.concatenate([LATERAL_NOISE * z, LATERAL_NOISE * z, DEPTH_NOISE * z**2], 1)
+            out.append(X + sigma * rng.standard_normal(X.shape))
+    return np.array(a), np.array(b), u, B.mean(axis=0)
+
+
+def _relative_track(ta: np.ndarray, tb: np.ndarray) -> np.ndarray:
+    """Pose track rows (F, 7) ``x y z qx qy qz qw`` of body b relative to body a (Kabsch fits
+    from frame 0), in the coordinates of frame 0."""
+    from scipy.spatial.transform import Rotation
+
+    from omip_py.models.joint_from_segments import motion_matrices
+
+    Ra, ta_ = motion_matrices(ta)
+    Rb, tb_ = motion_matrices(tb)
+    R = np.einsum("fji,fjk->fik", Ra, Rb)
+    t = np.einsum("fji,fj->fi", Ra, tb_ - ta_)
+    return np.c_[t, Rotation.from_matrix(R).as_quat()]
+
+
+def joints_table(n_points: int, frames: int = 90) -> None:
+    """The batch joint from two segmented point sets against level 3's joint filters."""
+    from omip_py.levels.joints import estimate_track
+
+    print("\nTable 6. Joint from two segmented point sets (true segments, all frames): the "
+          "subspace intersection\n(models/joint_from_segments.py) against level 3's joint "
+          "filters fed the Kabsch relative pose track\n(online estimate, and batch-refined); "
+          "axis error (deg), axis offset from the true line (mm), ms")
+    print(f"{'tracks':28s} | {'estimator':18s} {'type':>10s} {'dof':>4s} {'axis':>6s} "
+          f"{'off mm':>7s} {'ms':>7s}")
+    cases = []
+    for moving in (False, True):
+        c = articulated_chain(n_parts=2, n_points=n_points, n_frames=frames,
+                              moving_camera=moving)
+        lab = c.labels[0]
+        cases.append((f"chain 2 parts, {'moving' if moving else 'static'} camera", "revolute",
+                      c.points[:, lab == 0], c.points[:, lab == 1], np.array([0.0, 0.0, 1.0]),
+                      np.array([-0.30, 0.05, 1.45])))
+        ta, tb, u, p = _prismatic_pair(frames, moving)
+        cases.append((f"slide 20 cm, {'moving' if moving else 'static'} camera", "prismatic",
+                      ta, tb, u, p))
+    for label, kind, ta, tb, axis, point in cases:
+        t0 = time.perf_counter()
+        j = joint_from_segments(ta, tb)
+        ms = 1e3 * (time.perf_counter() - t0)
+        rows = [("subspace intersect", j.type, j.axis, j.point, ms, j.dof)]
+        t0 = time.perf_counter()
+        est = estimate_track(_relative_track(ta, tb), refine=True)
+        ms = 1e3 * (time.perf_counter() - t0)
+        dof = {"rigid": 0, "prismatic": 1, "revolute": 1, "disconnected": 6}
+        rows.append(("joint filters", est.online.type, est.online.axis, est.online.point, ms,
+                     dof.get(est.online.type, -1)))
+        if est.refined is not None:
+            r = est.refined
+            rows.append(("  + refined", r.type, r.axis, r.point, ms, dof.get(r.type, -1)))
+        for name, typ, ax, pt, ms_, d in rows:
+            err = off = "-"
+            if ax is not None:
+                err = f"{np.degrees(np.arccos(min(abs(float(ax @ axis)), 1.0))):6.2f}"
+            if pt is not None and kind == "revolute" and typ == "revolute":
+                v = pt - point
+                off = f"{1e3 * np.linalg.norm(v - (v @ axis) * axis):7.1f}"
+            print(f"{label:28s} | {name:18s} {typ:>10s} {d:>4d} {err:>6s} {off:>7s} "
+                  f"{ms_:7.1f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scene-frames", type=int, default=150,
@@ -386,12 +509,15 @@ def main() -> None:
     parser.add_argument("--skip-scenes", action="store_true", help="skip table 1")
     parser.add_argument("--skip-chains", action="store_true", help="skip table 2")
     parser.add_argument("--skip-camera", action="store_true", help="skip table 3")
+    parser.add_argument("--skip-joints", action="store_true", help="skip table 6")
+    parser.add_argument("--methods", nargs="+", default=["avped", "lle", "subspace", "delaunay"],
+                        help="segmenters compared")
     parser.add_argument("--sizes", type=int, nargs="*", default=[300, 1000, 2000],
                         help="point counts of table 5 (none: skip it)")
     args = parser.parse_args()
     t0 = time.perf_counter()
     print(f"load average before: {os.getloadavg()[0]:.2f}")
-    bench = Bench(args.every, args.delaunay_mm, args.points)
+    bench = Bench(args.every, args.delaunay_mm, args.points, args.methods)
     if not args.skip_scenes:
         scenes_table(bench, args.scenes, args.scene_frames, args.points, args.one_call_scenes)
     if not args.skip_chains:
@@ -401,6 +527,8 @@ def main() -> None:
     timing_table(bench)
     if args.sizes:
         scaling_table(args.sizes, 60)
+    if not args.skip_joints:
+        joints_table(args.points)
     print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average after: "
           f"{os.getloadavg()[0]:.2f}")
 
