@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from omip_py.config import SegmentationConfig
+from omip_py.config import Config, SegmentationConfig
 from omip_py.levels.rigid_bodies import RigidBodyLevel
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.chain import articulated_chain
@@ -29,6 +29,7 @@ from omip_py.levels.segmentation.lle import LleSegmenter
 from omip_py.levels.segmentation.metrics import segmentation_scores
 from omip_py.levels.segmentation.subspace import SubspaceSegmenter
 from omip_py.models.joint_from_segments import joint_from_segments
+from omip_py.pipeline import Tracker
 
 DOCUMENTED_F = {
     ("lle", 2, False): 0.95,
@@ -104,6 +105,8 @@ def test_method_setting_picks_the_segmenter():
         level = RigidBodyLevel(segmentation=SegmentationConfig(method=method))
         assert isinstance(level._segmenter, cls)
     assert isinstance(RigidBodyLevel()._segmenter, AvpedSegmenter)
+    tracker = Tracker(Config(segmentation=SegmentationConfig(method="subspace")))
+    assert isinstance(tracker.rigid_bodies._segmenter, SubspaceSegmenter)
 
 
 @pytest.mark.parametrize("moving", [False, True])

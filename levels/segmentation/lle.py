@@ -147,15 +147,17 @@ def triad_graph(Y: np.ndarray, triads_per_pair: int, rng: np.random.Generator) -
     """
     N = Y.shape[0]
     sq = np.einsum("ij,ij->i", Y, Y)
-    D2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * Y @ Y.T, 0.0)
+    D2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * Y @ Y.T, 0.0).astype(np.float32)
     ks = rng.integers(0, N, size=(N, N, triads_per_pair))
     a2 = D2[:, :, None]
-    b2 = D2[np.arange(N)[:, None, None], ks]
+    b2 = np.take_along_axis(D2[:, None, :], ks, axis=2)
     c2 = D2[np.arange(N)[None, :, None], ks]
-    area2 = (2 * (a2 * b2 + b2 * c2 + c2 * a2) - a2 * a2 - b2 * b2 - c2 * c2) / 16.0
-    area = np.sqrt(np.maximum(area2, 0.0))
-    scale = max(float(np.median(area)), 1e-12)
-    G = np.exp(-area / scale).mean(axis=2)
+    # Heron: 16 area^2 = 4 a^2 b^2 - (a^2 + b^2 - c^2)^2
+    area2 = 4.0 * a2 * b2 - (a2 + b2 - c2) ** 2
+    area = np.sqrt(np.maximum(area2, 0.0, out=area2), out=area2)
+    scale = max(float(np.median(area.ravel()[::7])), 1e-12)
+    area /= -scale
+    G = np.exp(area, out=area).mean(axis=2, dtype=np.float64)
     G = 0.5 * (G + G.T)
     np.fill_diagonal(G, 0.0)
     return G

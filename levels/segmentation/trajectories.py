@@ -101,19 +101,6 @@ def point_sigma(
     return np.sqrt(2.0 * sxy2 + sz2)
 
 
-def _rigid_residual(traj: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """Per-point rms residual (K,) over the frames of one rigid motion fitted to trajectories
-    (S, K, 3), in units of each point's sigma (K,); the motion maps the newest frame to each."""
-    S, K, _ = traj.shape
-    if K < 3 or S < 2:
-        return np.zeros(K)
-    P = np.broadcast_to(traj[-1], (S, K, 3))
-    R, t = kabsch_batch(P, traj)
-    fit = np.einsum("sij,kj->ski", R, traj[-1]) + t[:, None, :]
-    r2 = np.sum((traj - fit) ** 2, axis=2).mean(axis=0)
-    return np.sqrt(r2) / sigma
-
-
 def merge_rigid(
     traj: np.ndarray, sigma: np.ndarray, labels: np.ndarray, limit: float, quantile: float = 0.9
 ) -> np.ndarray:
@@ -133,14 +120,36 @@ def merge_rigid(
         (N,) labels after merging.
     """
     labels = labels.copy()
+    P, S = traj[-1], traj.shape[0]
+    # Per segment the moments of its points that a Kabsch fit of a union needs: count, sum of
+    # the newest positions, sums of every frame's positions and of their outer products.
+    moments: dict[int, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
+    for g in np.unique(labels).tolist():
+        m = labels == g
+        moments[g] = (float(m.sum()), P[m].sum(axis=0), traj[:, m].sum(axis=1),
+                      np.einsum("ki,skj->sij", P[m], traj[:, m]))
     cache: dict[tuple[int, int], float] = {}
 
     def score(a: int, b: int) -> float:
         key = (min(a, b), max(a, b))
-        if key not in cache:
-            m = (labels == a) | (labels == b)
-            r = _rigid_residual(traj[:, m], sigma[m])
-            cache[key] = float(np.quantile(r, quantile)) if r.size else 0.0
+        if key in cache:
+            return cache[key]
+        na, pa, qa, ha = moments[a]
+        nb, pb, qb, hb = moments[b]
+        n = na + nb
+        mp, mq = (pa + pb) / n, (qa + qb) / n
+        H = ha + hb - n * np.einsum("i,sj->sij", mp, mq)
+        U, _, Vt = np.linalg.svd(H)
+        V = np.transpose(Vt, (0, 2, 1))
+        d = np.sign(np.linalg.det(V @ np.transpose(U, (0, 2, 1))))
+        d[d == 0] = 1.0
+        V[:, :, 2] *= d[:, None]
+        R = V @ np.transpose(U, (0, 2, 1))
+        t = mq - np.einsum("sij,j->si", R, mp)
+        m = (labels == a) | (labels == b)
+        fit = np.einsum("sij,kj->ski", R, P[m]) + t[:, None, :]
+        r = np.sqrt(np.sum((traj[:, m] - fit) ** 2, axis=2).mean(axis=0)) / sigma[m]
+        cache[key] = float(np.quantile(r, quantile)) if r.size >= 3 and S >= 2 else 0.0
         return cache[key]
 
     while True:
@@ -150,14 +159,16 @@ def merge_rigid(
         best, pair = np.inf, (0, 0)
         for i, a in enumerate(groups):
             for b in groups[i + 1:]:
-                s = score(a, b)
-                if s < best:
-                    best, pair = s, (a, b)
+                sc = score(a, b)
+                if sc < best:
+                    best, pair = sc, (a, b)
         if best >= limit:
             return labels
         a, b = pair
         keep, drop = (a, b) if np.sum(labels == a) >= np.sum(labels == b) else (b, a)
         labels[labels == drop] = keep
+        moments[keep] = tuple(x + y for x, y in zip(moments[keep], moments.pop(drop),
+                                                     strict=True))  # type: ignore[assignment]
         cache = {k: v for k, v in cache.items() if keep not in k and drop not in k}
 
 
