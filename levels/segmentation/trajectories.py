@@ -167,8 +167,8 @@ def merge_rigid(
         a, b = pair
         keep, drop = (a, b) if np.sum(labels == a) >= np.sum(labels == b) else (b, a)
         labels[labels == drop] = keep
-        moments[keep] = tuple(x + y for x, y in zip(moments[keep], moments.pop(drop),
-                                                     strict=True))  # type: ignore[assignment]
+        (n1, p1, q1, h1), (n2, p2, q2, h2) = moments[keep], moments.pop(drop)
+        moments[keep] = (n1 + n2, p1 + p2, q1 + q2, h1 + h2)
         cache = {k: v for k, v in cache.items() if keep not in k and drop not in k}
 
 
