@@ -119,7 +119,8 @@ def _births_in_segment(
         if len(idx) < config.min_features:
             break
         p0, p1 = pts[w0, idx], pts[-1, idx]
-        fit = ransac_rigid(p0, p1, config.ransac_threshold_m, config.ransac_iterations, rng)
+        fit = ransac_rigid(p0, p1, 1.0, config.ransac_iterations, rng,
+                           scale=_inlier_distance(covs[w0, idx] + covs[-1, idx], config))
         if fit.n_inliers < config.min_features:
             break
         inl = idx[fit.inliers]
