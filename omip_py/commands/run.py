@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_run_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """Register the options that shape a run (``omip-py run`` and each task of ``batch``)."""
-    parser.add_argument("--config", metavar="FILE.toml", help="settings file (see omip-py run --print-config)")
+    parser.add_argument("--config", metavar="FILE.toml",
+                        help="settings file (see omip-py run --print-config)")
     parser.add_argument("--static-camera", action="store_true",
                         help="the camera does not move: skip the camera-motion estimate")
     parser.add_argument("--no-tf", action="store_true",

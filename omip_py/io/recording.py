@@ -13,11 +13,25 @@ import numpy as np
 from omip_py.errors import InputError
 from omip_py.estimator import CameraIntrinsics, Frame
 from omip_py.io import messages as m
+from omip_py.io import realsense as rs
+from omip_py.io.camera_model import (
+    describe_distortion,
+    distortion_of_camera_info,
+    with_distortion,
+)
+from omip_py.io.depth_camera import (
+    DepthCamera,
+    camera_of_info,
+    depth_units,
+    extrinsic_from_realsense,
+    extrinsic_from_tf,
+)
+from omip_py.io.registration import is_identity, register_depth
 from omip_py.io.sources import BagSource
 from omip_py.io.stream import StampPairer, TfBuffer
 from omip_py.io.topics import TopicChoice, choose_topics
 
-__all__ = ["Recording", "BagRecording", "DEPTH_CHECK_FRAMES", "check_sizes"]
+__all__ = ["Recording", "BagRecording", "TopicChoiceError", "DEPTH_CHECK_FRAMES", "check_sizes"]
 
 DEPTH_CHECK_FRAMES = 10
 """Depth images inspected at open time: if none has a valid pixel, the input is refused."""
@@ -142,20 +156,29 @@ class BagRecording(Recording):
         super().__init__(path)
         self.source = source
         self.format = source.kind
+        self.realsense = rs.is_realsense(source.topics)
+        if self.realsense:
+            self.format = "realsense"
         self.pair_tolerance = pair_tolerance
         self._first: dict[str, Any] = {}
+        self.depth_camera: DepthCamera | None = None
+        """The depth camera when depth is registered into the colour camera here, else None."""
+        self._depth_scale = 1.0
+        self._stream_fps: dict[str, float] = {}
         try:
             self.choice: TopicChoice = choose_topics(
                 source.topics, self._peek, rgb_topic=rgb_topic, depth_topic=depth_topic,
                 info_topic=info_topic)
         except InputError as err:
-            raise InputError(f"{path}: {err}") from err
+            raise TopicChoiceError(f"{path}: {err}", self._listing()) from err
         self.rgb_topic = self.choice.rgb.name
         self.depth_topic = self.choice.depth.name
         self.info_topic = self.choice.info
         rgb_msg = self._peek(self.rgb_topic)
         self._colour_size = _size_of(self.choice.rgb.msgtype, rgb_msg, self.rgb_topic, True)
         self.intrinsics = self._intrinsics(intrinsics)
+        if self.realsense:
+            self._realsense_streams()
         self._check_depth()
         self._warn_source()
 
@@ -197,7 +220,27 @@ class BagRecording(Recording):
             self._warn(f"CameraInfo {self.info_topic!r} is for {size[0]}x{size[1]}; scaled to "
                        f"the colour images' {w}x{h}")
             intr = intr.scaled(w, h)
-        return intr
+        lens = distortion_of_camera_info(info, str(self.info_topic))
+        return with_distortion(intr, *lens) if lens else intr
+
+    def _realsense_streams(self) -> None:
+        """Frame rates of the SDK's streams, and the pairing tolerance they allow: the SDK's
+        colour and depth sensors run unsynchronised, so a pair may be up to a frame apart."""
+        for stream in rs.streams_of(self.source.topics):
+            msgs = (self.source.first(stream.stream_info_topic)
+                    if stream.stream_info_topic in self.source.topics else [])
+            fps = float(getattr(msgs[0], "fps", 0) or 0) if msgs else 0.0
+            if fps > 0:
+                self._stream_fps[stream.image_topic] = fps
+        rates = [self._stream_fps.get(t) for t in (self.rgb_topic, self.depth_topic)]
+        if all(rates):
+            tolerance = 1.0 / min(r for r in rates if r)
+            if tolerance > self.pair_tolerance:
+                self.pair_tolerance = tolerance
+                self.choice.notes.append(
+                    f"pairing: colour and depth are paired within {tolerance * 1e3:.0f} ms "
+                    f"(one frame at {min(r for r in rates if r):g} fps; the RealSense sensors "
+                    "are not synchronised)")
 
     def _check_depth(self) -> None:
         msgs = self.source.first(self.depth_topic, DEPTH_CHECK_FRAMES)
@@ -214,10 +257,24 @@ class BagRecording(Recording):
             raise InputError(f"{self.path}: {errors[0]}") from errors[0]
         size = (depths[0].shape[1], depths[0].shape[0])
         self._depth_size = size
+        units = depth_units(self.source, self.depth_topic) if self.realsense else None
+        if units is not None and self.choice.depth.encoding in ("16UC1", "mono16"):
+            self._depth_scale = units / 1e-3
+            depths = [d * np.float32(self._depth_scale) for d in depths]
+            self.choice.notes.append(f"depth units: {units:g} m per count (RealSense option)")
         depth_info = (self._peek(self.choice.depth_info) if self.choice.depth_info else None)
         depth_K = m.camera_info_matrix(depth_info) if depth_info is not None else None
-        self._resize_depth = check_sizes(self._colour_size, size, self.intrinsics.K, depth_K,
-                                         str(self.path))
+        self.depth_camera = self._depth_camera(depth_info, size)
+        if self.depth_camera is not None:
+            self._resize_depth = False
+            cam = self.depth_camera
+            self.choice.notes.append(
+                f"registration: depth {self.depth_topic} ({cam.intrinsics.width}x"
+                f"{cam.intrinsics.height}, fx={cam.intrinsics.fx:.1f}) is registered into the "
+                f"colour camera with the extrinsic from {cam.source}")
+        else:
+            self._resize_depth = check_sizes(self._colour_size, size, self.intrinsics.K,
+                                             depth_K, str(self.path))
         if self._resize_depth:
             self._warn(f"depth images {size[0]}x{size[1]} resized to the colour images' "
                        f"{self._colour_size[0]}x{self._colour_size[1]}")
@@ -227,6 +284,59 @@ class BagRecording(Recording):
                 f"has no valid pixel in its first {len(depths)} images (all zero or NaN); "
                 "choose another depth topic with --depth-topic"
             )
+
+    def _depth_camera(self, depth_info: Any, size: tuple[int, int]) -> DepthCamera | None:
+        """The depth camera when depth is not registered to colour, else None.
+
+        Raises:
+            InputError: depth from another camera, and nothing gives the pose between the two.
+        """
+        if depth_info is None:
+            return None
+        depth_intr = camera_of_info(depth_info, str(self.choice.depth_info), size)
+        if (depth_intr.width, depth_intr.height) != size:
+            depth_intr = depth_intr.scaled(*size)
+        colour = self.intrinsics
+        same = same_camera(colour.K, (colour.width, colour.height), depth_intr.K, size) and \
+            type(depth_intr) is type(colour)
+        rgb_frame, depth_frame = self.choice.rgb.frame_id, self.choice.depth.frame_id
+        if self.realsense:
+            found = extrinsic_from_realsense(self.source, self.rgb_topic, self.depth_topic)
+        elif same and (rgb_frame == depth_frame or not rgb_frame or not depth_frame):
+            return None
+        else:
+            found = extrinsic_from_tf(self.source, rgb_frame, depth_frame)
+        if found is None:
+            if same:
+                return None
+            where = ("the RealSense stream extrinsics (…/tf/0) are missing" if self.realsense
+                     else f"there is no TF (/tf_static or /tf) from the depth frame "
+                          f"{depth_frame!r} to the colour frame {rgb_frame!r}")
+            (cw, ch), (dw, dh) = self._colour_size, size
+            raise InputError(
+                f"{self.path}: colour images are {cw}x{ch} and depth images {dw}x{dh} from "
+                f"another camera (fx={depth_intr.fx:.1f} against {colour.fx:.1f}): the depth is "
+                f"not registered to the colour image, and {where}, so it cannot be registered "
+                "here; use a registered depth topic (--depth-topic) or record the camera's "
+                "static transforms"
+            )
+        T_colour_depth, source = found
+        if same and is_identity(T_colour_depth):
+            return None
+        return DepthCamera(depth_intr, T_colour_depth, source)
+
+    def _listing(self) -> dict[str, Any]:
+        """Every topic with its type and count, for ``omip-py info`` when no choice is made."""
+        src = self.source
+        span = max(src.end_ns - src.start_ns, 0) * 1e-9
+        return {
+            "input": str(self.path), "format": self.format, "complete": src.complete,
+            "duration_s": round(span, 3),
+            "topics": [{"name": n, "type": t.msgtype, "count": t.count,
+                        "rate_hz": round((t.count - 1) / span, 2)
+                        if span > 0 and t.count > 1 else None}
+                       for n, t in sorted(src.topics.items())],
+        }
 
     def _warn_source(self) -> None:
         # Counts of skipped messages grow while reading: keep only the latest line of each.
@@ -320,7 +430,16 @@ class BagRecording(Recording):
         stamp, rgb_msg, _, depth_msg = pair
         rgb = m.decode_colour(self.choice.rgb.msgtype, rgb_msg, self.rgb_topic)
         depth = m.decode_depth(self.choice.depth.msgtype, depth_msg, self.depth_topic)
+        if self._depth_scale != 1.0:
+            depth *= np.float32(self._depth_scale)
         w, h = self._colour_size
+        if self.depth_camera is not None:
+            cam = self.depth_camera
+            if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
+                raise InputError(f"{self.path}: depth image at {stamp:.3f} s is "
+                                 f"{depth.shape[1]}x{depth.shape[0]}, its CameraInfo "
+                                 f"{cam.intrinsics.width}x{cam.intrinsics.height}")
+            depth = register_depth(depth, cam.intrinsics, self.intrinsics, cam.T_colour_depth)
         if rgb.shape[:2] != (h, w):
             raise InputError(f"{self.path}: colour image at {stamp:.3f} s is "
                              f"{rgb.shape[1]}x{rgb.shape[0]}, earlier ones {w}x{h}")
@@ -363,12 +482,43 @@ class BagRecording(Recording):
             "resolution": list(self._colour_size),
             "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
                            "width": intr.width, "height": intr.height},
+            "distortion": describe_distortion(intr),
+            "depth_registration": (self.depth_camera.describe() if self.depth_camera
+                                   else None),
+            "streams": self._streams(),
             "notes": list(self.choice.notes),
             "warnings": list(self.warnings),
         }
 
+    def _streams(self) -> list[dict[str, Any]]:
+        """The RealSense SDK's streams (empty for other bags)."""
+        if not self.realsense:
+            return []
+        out = []
+        for stream in rs.streams_of(self.source.topics):
+            img = next((t for t in self.choice.images if t.name == stream.image_topic), None)
+            use = ("colour" if stream.image_topic == self.rgb_topic else
+                   "depth" if stream.image_topic == self.depth_topic else None)
+            out.append({"stream": stream.name, "topic": stream.image_topic,
+                        "encoding": img.encoding if img else None,
+                        "resolution": list(img.size) if img and img.size else None,
+                        "fps": self._stream_fps.get(stream.image_topic), "used_as": use})
+        return out
+
     def close(self) -> None:
         self.source.close()
+
+
+class TopicChoiceError(InputError):
+    """No colour/depth topics could be chosen; carries the recording's topic listing.
+
+    Attributes:
+        listing: input, format, duration and every topic (as in ``Recording.describe``).
+    """
+
+    def __init__(self, message: str, listing: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.listing = listing
 
 
 def _size_of(msgtype: str, msg: Any, topic: str, colour: bool) -> tuple[int, int]:

@@ -170,6 +170,18 @@ class TfBuffer:
     def __bool__(self) -> bool:
         return bool(self._parent)
 
+    def knows(self, child: str) -> bool:
+        """True when a transform to ``child`` has been stored."""
+        return child in self._parent
+
+    def root_of(self, frame: str) -> str:
+        """The root of the tree ``frame`` hangs in (``frame`` itself when it has no parent)."""
+        seen = set()
+        while frame in self._parent and frame not in seen:
+            seen.add(frame)
+            frame = self._parent[frame]
+        return frame
+
     def lookup(self, frame: str, stamp: float) -> np.ndarray | None:
         """The pose (4, 4) of ``frame`` in the root of its tree at ``stamp``, or None when a link
         of the chain is missing or too far from ``stamp`` in time."""

@@ -250,10 +250,18 @@ def choose_topics(topics: dict[str, TopicMeta], peek: Callable[[str], Any], *,
 
 
 def _beside(image_topic: str, infos: list[str]) -> str | None:
+    from omip_py.io.realsense import stream_root
+
     group = group_of(image_topic)
     for info in infos:
         if group_of(info) == group:
             return info
+    # The RealSense SDK keeps a stream's CameraInfo under <stream>/info/camera_info.
+    root = stream_root(image_topic)
+    if root is not None:
+        for info in infos:
+            if stream_root(info) == root:
+                return info
     return None
 
 
