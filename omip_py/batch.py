@@ -75,6 +75,7 @@ class RunOptions:
 
     Attributes:
         plots: write overlay.png and joints.png.
+        video: write overlay.mp4.
         start, duration: skip the first ``start`` seconds, process ``duration`` seconds only.
         max_frames: process this many frames at most.
         rgb_topic, depth_topic, info_topic: topic overrides (bags).
@@ -82,6 +83,7 @@ class RunOptions:
     """
 
     plots: bool = True
+    video: bool = False
     start: float | None = None
     duration: float | None = None
     max_frames: int | None = None
@@ -278,7 +280,8 @@ def run_recording(recording: BatchTask, config: Config, options: RunOptions) -> 
     try:
         run_pipeline(
             Path(recording.input), config, out_dir=out, plots=options.plots,
-            start=options.start, duration=options.duration, max_frames=options.max_frames,
+            video=options.video, start=options.start, duration=options.duration,
+            max_frames=options.max_frames,
             rgb_topic=options.rgb_topic, depth_topic=options.depth_topic,
             info_topic=options.info_topic, intrinsics=options.intrinsics,
         )

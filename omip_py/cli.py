@@ -18,6 +18,7 @@ COMMANDS = {
     "info": ("info", "topics, types, counts and rate of a recording"),
     "bench": ("bench", "accuracy and speed benchmark over the synthetic scenes"),
     "batch": ("batch", "run over many recordings on a Dask cluster, with a summary"),
+    "live": ("live", "run on a live RGB-D camera (Intel RealSense) until Ctrl-C"),
 }
 
 

@@ -341,6 +341,7 @@ def run(
     *,
     out_dir: str | Path | None = None,
     plots: bool = True,
+    video: bool = False,
     refine: bool | None = None,
     start: float | None = None,
     duration: float | None = None,
@@ -356,6 +357,8 @@ def run(
         out_dir: when given, result.json, timeline.jsonl, features.csv, model.urdf and the plots
             are written there (atomically; partial and marked incomplete on interruption).
         plots: write overlay.png and joints.png.
+        video: write overlay.mp4 (every frame with its features, axes and tree; needs
+            ``out_dir``).
         refine: batch-refine the tree joints (default: ``config.joints.refine``).
         start, duration, max_frames: the part of the recording to process.
         on_frame: called with every frame's estimate (progress display).
@@ -375,14 +378,14 @@ def run(
     config = config or Config()
     t_start = time.perf_counter()
     tracker = Tracker(config)
-    writer = OutputWriter(out_dir, plots=plots) if out_dir is not None else None
+    writer = OutputWriter(out_dir, plots=plots, video=video) if out_dir is not None else None
     interrupted = False
     with open_recording(path, **reader_options) as rec:
         try:
             for frame in rec.frames(start=start, duration=duration, max_frames=max_frames):
                 est = tracker.step(frame)
                 if writer:
-                    writer.add_frame(est)
+                    writer.add_frame(est, frame)
                 if on_frame:
                     on_frame(est)
         except KeyboardInterrupt:

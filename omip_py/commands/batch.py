@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                          "has its own workers")
     config = config_from_args(args)
     options = RunOptions(
-        plots=not args.no_plots, start=args.start, duration=args.duration,
+        plots=not args.no_plots, video=args.video, start=args.start, duration=args.duration,
         max_frames=args.max_frames, rgb_topic=args.rgb_topic, depth_topic=args.depth_topic,
         info_topic=args.info_topic, intrinsics=parse_intrinsics(args.intrinsics),
     )

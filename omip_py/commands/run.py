@@ -45,6 +45,9 @@ def add_run_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -
                         help="report the online estimates, without batch refinement")
     parser.add_argument("--no-plots", action="store_true",
                         help="do not write overlay.png and joints.png")
+    parser.add_argument("--video", action="store_true",
+                        help="also write overlay.mp4: every frame with its features coloured by "
+                             "body, the joint axes and values, and the tree in a corner")
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         progress.message(f"omip-py: reading {input_path}")
     try:
         result = run_pipeline(
-            input_path, config, out_dir=out, plots=not args.no_plots,
+            input_path, config, out_dir=out, plots=not args.no_plots, video=args.video,
             start=args.start, duration=args.duration, max_frames=args.max_frames,
             on_frame=progress.frame if progress else None,
             rgb_topic=args.rgb_topic, depth_topic=args.depth_topic, info_topic=args.info_topic,

@@ -162,8 +162,11 @@ def make_compressed_depth(store: Typestore, stamp: float, frame_id: str,
 
 def make_camera_info(store: Typestore, stamp: float, frame_id: str,
                      intrinsics: CameraIntrinsics) -> Any:
-    """A ``sensor_msgs/CameraInfo`` of an undistorted pinhole camera."""
+    """A ``sensor_msgs/CameraInfo`` of the camera: a pinhole (``plumb_bob``, D all zero), or
+    with the lens distortion of a ``DistortedIntrinsics`` (its model and coefficients)."""
     names = [n for n, _ in store.fielddefs[CAMERA_INFO][1]]
+    model = getattr(intrinsics, "model", "plumb_bob")
+    coeffs = np.asarray(getattr(intrinsics, "coeffs", ()) or np.zeros(5), dtype=float)
     ros1 = "K" in names
     K = intrinsics.K.reshape(-1)
     P = np.zeros(12)
@@ -175,8 +178,8 @@ def make_camera_info(store: Typestore, stamp: float, frame_id: str,
         "header": _header(store, stamp, frame_id),
         "height": intrinsics.height,
         "width": intrinsics.width,
-        "distortion_model": "plumb_bob",
-        ("D" if ros1 else "d"): np.zeros(5),
+        "distortion_model": model,
+        ("D" if ros1 else "d"): coeffs,
         ("K" if ros1 else "k"): K,
         ("R" if ros1 else "r"): np.eye(3).reshape(-1),
         ("P" if ros1 else "p"): P,

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Any
 from omip_py.output.result import joint_to_dict, to_jsonable, write_json_atomic
 
 if TYPE_CHECKING:
+    from omip_py.estimator import Frame
+    from omip_py.output.video import OverlayVideo
     from omip_py.pipeline import FrameEstimate, Result, Tracker
 
 __all__ = ["OutputWriter"]
@@ -24,10 +26,15 @@ class OutputWriter:
     interruption), so no file in the folder is ever half-written.
     """
 
-    def __init__(self, out_dir: str | Path, plots: bool = True) -> None:
+    def __init__(self, out_dir: str | Path, plots: bool = True, video: bool = False) -> None:
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.plots = plots
+        self.video: OverlayVideo | None = None
+        if video:
+            from omip_py.output.video import OverlayVideo
+
+            self.video = OverlayVideo(self.out_dir / "overlay.mp4")
         fd, self._timeline_tmp = tempfile.mkstemp(
             prefix=".timeline.jsonl.", suffix=".tmp", dir=self.out_dir
         )
@@ -36,8 +43,11 @@ class OutputWriter:
             defaultdict(list)
         )
 
-    def add_frame(self, est: FrameEstimate) -> None:
-        """Append one frame to the timeline and to the joint history of the plots."""
+    def add_frame(self, est: FrameEstimate, frame: Frame | None = None) -> None:
+        """Append one frame to the timeline, to the joint history of the plots and, with a
+        video and the frame given, to overlay.mp4."""
+        if self.video is not None and frame is not None:
+            self.video.add(frame, est)
         line: dict[str, Any] = {
             "frame": est.frame_index,
             "stamp": est.stamp,
@@ -58,6 +68,8 @@ class OutputWriter:
 
         self._timeline.close()
         os.replace(self._timeline_tmp, self.out_dir / "timeline.jsonl")
+        if self.video is not None:
+            self.video.close()
         last = tracker.last
         if last is not None:
             write_features_csv(self.out_dir / "features.csv", last.features, last.camera_pose,
