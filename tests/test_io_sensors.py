@@ -118,16 +118,90 @@ def test_run_on_the_d435_uses_the_registered_depth(tmp_path: Path) -> None:
     assert np.median(raw_err) > 0.03
 
 
-def test_azure_kinect_mkv_is_refused_naming_what_is_missing(
-        capsys: pytest.CaptureFixture[str]) -> None:
-    from ctypes.util import find_library
+def test_info_on_the_azure_kinect_recording(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(KINECT), "--json"]) == 0
+    desc = json.loads(capsys.readouterr().out)
+    assert desc["format"] == "azure_kinect"
+    assert {t["name"]: t["resolution"] for t in desc["topics"] if t["resolution"]} == {
+        "COLOR": [1280, 720], "DEPTH": [640, 576], "IR": [640, 576]}
+    assert desc["chosen"]["rgb"] == "COLOR" and desc["chosen"]["depth"] == "DEPTH"
+    assert desc["modes"]["K4A_DEPTH_MODE"] == "NFOV_UNBINNED"
+    assert desc["distortion"].startswith("rational_polynomial")
+    # The colour camera sits 32 mm beside the depth camera, tilted by about 5 degrees.
+    reg = desc["depth_registration"]
+    assert np.linalg.norm(reg["translation_m"]) == pytest.approx(0.0323, abs=5e-4)
+    assert reg["rotation_deg"] == pytest.approx(4.94, abs=0.05)
 
-    if find_library("k4arecord") is not None:
-        pytest.skip("the Azure Kinect SDK is installed here")
-    assert main(["info", str(KINECT)]) == 2
+
+def _k4a_hand_registered_points(calibration: dict) -> np.ndarray:
+    """The recording's depth image projected into its colour image with OpenCV's own lens
+    functions, straight from calibration.json and the Matroska blocks: (N, 3) u, v, z."""
+    import cv2
+
+    from omip_py.io.mkv import _read_mkv
+
+    tracks, _, _, _, _ = _read_mkv(KINECT)
+    depth = next(t for t in tracks.values() if t.name == "DEPTH")
+    _, at, n = depth.blocks[0]
+    with KINECT.open("rb") as f:
+        f.seek(at)
+        mm = np.frombuffer(f.read(n)[: 640 * 576 * 2], ">u2").reshape(576, 640)
+    cams = {c["Purpose"]: c for c in calibration["CalibrationInformation"]["Cameras"]}
+
+    def camera(c: dict, scale: tuple[float, float], offset: tuple[float, float]):
+        p = c["Intrinsics"]["ModelParameters"]
+        K = np.array([[p[2] * scale[0], 0, p[0] * scale[0] - offset[0] - 0.5],
+                      [0, p[3] * scale[1], p[1] * scale[1] - offset[1] - 0.5], [0, 0, 1]])
+        D = np.array([p[4], p[5], p[13], p[12], p[6], p[7], p[8], p[9]])
+        return K, D
+
+    # NFOV unbinned: the 1024x1024 calibration cropped by (192, 180); 720p: the 4:3 colour
+    # calibration scaled to 1280x960 and cropped by 120 rows.
+    Kd, Dd = camera(cams["CALIBRATION_CameraPurposeDepth"], (1024, 1024), (192, 180))
+    colour = cams["CALIBRATION_CameraPurposePhotoVideo"]
+    Kc, Dc = camera(colour, (1280, 960), (0, 120))
+    v, u = np.nonzero(mm > 0)
+    z = mm[v, u] / 1000.0
+    rays = cv2.undistortPoints(np.stack([u, v], 1).astype(np.float64).reshape(-1, 1, 2), Kd, Dd,
+                               criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20,
+                                         1e-10)).reshape(-1, 2)
+    p = np.column_stack([rays * z[:, None], z])
+    R = np.array(colour["Rt"]["Rotation"]).reshape(3, 3)
+    t = np.array(colour["Rt"]["Translation"])
+    uv, _ = cv2.projectPoints(p, cv2.Rodrigues(R)[0], t, Kc, Dc)
+    return np.column_stack([uv.reshape(-1, 2), p @ R[2] + t[2]])
+
+
+def test_run_on_the_azure_kinect_recording_uses_its_registered_depth(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert main(["run", str(KINECT), "--out", str(out), "--quiet"]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["frames_processed"] == 1 and result["complete"]
+    rows = list(csv.DictReader((out / "features.csv").open()))
+    assert len(rows) >= 50
+    calibration = json.loads((KINECT.parent / "calibration.json").read_text())
+    hand = _k4a_hand_registered_points(calibration)
+    err = []
+    for row in rows:
+        u, v, z = float(row["u"]), float(row["v"]), float(row["z"])
+        near = hand[np.hypot(hand[:, 0] - u, hand[:, 1] - v) < 2.0, 2]
+        if near.size:
+            front = np.sort(near)[: max(1, near.size // 2)]
+            err.append(abs(z - np.median(front)) / z)
+    assert len(err) > 0.9 * len(rows)
+    err = np.asarray(err)
+    assert np.median(err) < 0.005 and np.mean(err < 0.02) > 0.9, np.percentile(err, [50, 90])
+
+
+def test_a_matroska_file_without_kinect_tracks_exits_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = KINECT.read_bytes()
+    # Rename the tracks: a Matroska video that is no Azure Kinect recording.
+    path = tmp_path / "video.mkv"
+    path.write_bytes(data.replace(b"COLOR", b"VIDEO").replace(b"DEPTH", b"AUDIO"))
+    assert main(["info", str(path)]) == 2
     err = capsys.readouterr().err
-    assert "libk4arecord" in err and "Azure Kinect" in err and "Traceback" not in err
-    assert main(["run", str(KINECT), "--quiet"]) == 2
+    assert "COLOR" in err and "DEPTH" in err and "k4arecorder" in err
 
 
 # -- generated recordings with a separate depth camera --------------------------------------------

@@ -61,7 +61,7 @@ def _topic_rows(topics: list[dict[str, Any]]) -> list[str]:
         rows.append((
             name, t["type"], str(t["count"]),
             f"{t['rate_hz']:.2f} Hz" if t.get("rate_hz") else "-",
-            t.get("encoding", ""),
+            t.get("encoding") or "",
             f"{size[0]}x{size[1]}" if size else "",
         ))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]

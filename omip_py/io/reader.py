@@ -16,7 +16,7 @@ def open_recording(path: str | Path, *, rgb_topic: str | None = None,
                    intrinsics: CameraIntrinsics | None = None,
                    pair_tolerance: float = 0.02) -> Recording:
     """Open a ROS1 ``.bag`` (also the RealSense SDK's), a ROS2 bag folder / ``.mcap`` / ``.db3``,
-    or a TUM RGB-D folder. An Azure Kinect ``.mkv`` is refused with what reading it needs.
+    a TUM RGB-D folder, or an Azure Kinect ``.mkv``.
 
     Topics are chosen automatically unless given (see ``omip_py.io.topics``).
 
@@ -46,10 +46,14 @@ def open_recording(path: str | Path, *, rgb_topic: str | None = None,
             f"{p}: a folder that is neither a ROS2 bag (no metadata.yaml) nor a TUM RGB-D folder "
             "(no rgb.txt and depth.txt)"
         )
-    from omip_py.io.mkv import MKV_SUFFIXES, check_mkv_support, is_mkv
+    from omip_py.io.mkv import MKV_SUFFIXES, MkvRecording, is_mkv
 
     if p.is_file() and (p.suffix.lower() in MKV_SUFFIXES or is_mkv(p)):
-        check_mkv_support(p)
+        if rgb_topic or depth_topic or info_topic or intrinsics:
+            raise InputError(f"{p}: an Azure Kinect recording takes its tracks and cameras "
+                             "from the file; --rgb-topic, --depth-topic, --info-topic and "
+                             "--intrinsics do not apply")
+        return MkvRecording(p, pair_tolerance=pair_tolerance)
     if p.is_file() and p.suffix not in (".bag", ".mcap", ".db3") and not _has_bag_magic(p):
         raise InputError(f"{p}: not a recording; expected a ROS1 .bag, a ROS2 bag folder, "
                          "an .mcap or .db3 file, or a TUM RGB-D folder")

@@ -11,6 +11,8 @@ reaches (occlusion shadows, outside the depth camera's view) stay invalid (NaN).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from omip_py.estimator import CameraIntrinsics
@@ -18,6 +20,9 @@ from omip_py.estimator import CameraIntrinsics
 __all__ = ["register_depth", "is_identity", "MAX_FOOTPRINT_PX"]
 
 _MARGIN_PX = 0.02
+SAME_SURFACE = 0.03
+"""Neighbouring depth pixels whose depths differ by less than this share lie on one surface (the
+gap between them is filled); across a larger step, the edge of an object, it is not."""
 MAX_FOOTPRINT_PX = 6
 """The widest footprint (colour pixels) one depth pixel may fill; wider ones (a depth pixel seen
 at a grazing angle, or across a depth edge) are clipped to it."""
@@ -50,19 +55,29 @@ def register_depth(depth: np.ndarray, depth_camera: CameraIntrinsics,
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     if rows.size == 0:
         return np.full((H, W), np.nan, dtype=np.float32)
+    if depth.shape != (depth_camera.height, depth_camera.width):
+        raise ValueError(f"depth image {depth.shape[1]}x{depth.shape[0]} is not the depth "
+                         f"camera's {depth_camera.width}x{depth_camera.height}")
     z = depth[rows, cols]
     R = np.asarray(T_colour_depth, dtype=np.float32)[:3, :3]
     t = np.asarray(T_colour_depth, dtype=np.float32)[:3, 3]
-    xn, yn = _normalised(depth_camera, cols.astype(np.float32), rows.astype(np.float32))
+    rays = _rays(depth_camera)
+    xn, yn = rays[0][rows, cols], rays[1][rows, cols]
+    size_x, size_y = rays[2][rows, cols], rays[3][rows, cols]
     # p = R (z r) + t, with r the pixel's ray (x/z, y/z, 1).
     x, y, zc = ((R[i, 0] * xn + R[i, 1] * yn + R[i, 2]) * z + t[i] for i in range(3))
     uv = _project(colour_camera, x, y, zc)
-    # The footprint of a depth pixel in the colour image: its size scaled by the focal lengths
-    # and the change of depth, with a hair of margin so that neighbours' footprints meet.
+    # The footprint of a depth pixel in the colour image reaches halfway to where its
+    # neighbours on the same surface land (lens distortion of both cameras, slant and rotation
+    # included); without such a neighbour, its size scaled by the focal lengths and the change
+    # of depth. A hair of margin makes neighbours' footprints meet.
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = z / zc
-    half = np.stack([0.5 * colour_camera.fx / depth_camera.fx * scale,
-                     0.5 * colour_camera.fy / depth_camera.fy * scale], axis=1) + _MARGIN_PX
+    spans = _neighbour_spans(depth, rows, cols, uv)
+    fallback = (colour_camera.fx * size_x * scale, 0.0, 0.0, colour_camera.fy * size_y * scale)
+    du_col, du_row, dv_col, dv_row = (np.where(np.isfinite(sp), sp, fb)
+                                      for sp, fb in zip(spans, fallback, strict=True))
+    half = np.stack([0.5 * (du_col + du_row), 0.5 * (dv_col + dv_row)], axis=1) + _MARGIN_PX
     a, b = uv - half, uv + half
     # Colour pixels whose centres lie in the footprint; a footprint smaller than a pixel
     # takes the pixel nearest its centre.
@@ -99,14 +114,44 @@ def register_depth(depth: np.ndarray, depth_camera: CameraIntrinsics,
     return out.reshape(H, W)
 
 
-def _normalised(camera: CameraIntrinsics, u: np.ndarray, v: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised coordinates (x/z, y/z) of pixels, through the camera's distortion if any."""
-    if type(camera) is CameraIntrinsics:
-        return ((u - np.float32(camera.cx)) * np.float32(1 / camera.fx),
-                (v - np.float32(camera.cy)) * np.float32(1 / camera.fy))
-    xn = camera.backproject(np.stack([u, v], axis=1), np.ones(u.shape)).astype(np.float32)
-    return xn[:, 0], xn[:, 1]
+def _neighbour_spans(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, uv: np.ndarray
+                     ) -> tuple[np.ndarray, ...]:
+    """How far (colour pixels) each depth pixel's neighbours on the same surface land from it:
+    |du|, |dv| towards the column and the row neighbours (the larger of the two sides), NaN
+    where no neighbour is on the same surface. Each (N,) for the pixels (rows, cols)."""
+    H, W = depth.shape
+    out = []
+    for k in range(2):
+        grid = np.full((H, W), np.nan, dtype=np.float32)
+        grid[rows, cols] = uv[:, k]
+        for axis in (1, 0):
+            d = np.abs(np.diff(grid, axis=axis))
+            z0 = depth[:, :-1] if axis == 1 else depth[:-1, :]
+            z1 = depth[:, 1:] if axis == 1 else depth[1:, :]
+            with np.errstate(invalid="ignore"):
+                d[~(np.abs(z1 - z0) <= SAME_SURFACE * np.fmin(z0, z1))] = np.nan
+            pad = np.full((H, 1) if axis == 1 else (1, W), np.nan, dtype=np.float32)
+            forward = np.concatenate([d, pad], axis=axis)
+            backward = np.concatenate([pad, d], axis=axis)
+            out.append(np.fmax(forward, backward)[rows, cols])
+    return tuple(out)
+
+
+@lru_cache(maxsize=4)
+def _rays(camera: CameraIntrinsics) -> tuple[np.ndarray, ...]:
+    """Per pixel of the camera (each (H, W) float32): its ray's normalised coordinates x/z and
+    y/z (through the lens distortion, if any) and the pixel's size in them along x and y."""
+    W, H = camera.width, camera.height
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+
+    def normalised(uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
+        p = camera.backproject(np.stack([uu.ravel(), vv.ravel()], axis=1), np.ones(uu.size))
+        return p[:, :2].reshape(H, W, 2)
+
+    centre = normalised(u, v)
+    size_x = np.linalg.norm(normalised(u + 0.5, v) - normalised(u - 0.5, v), axis=2)
+    size_y = np.linalg.norm(normalised(u, v + 0.5) - normalised(u, v - 0.5), axis=2)
+    return tuple(a.astype(np.float32) for a in (centre[..., 0], centre[..., 1], size_x, size_y))
 
 
 def _project(camera: CameraIntrinsics, x: np.ndarray, y: np.ndarray, z: np.ndarray
