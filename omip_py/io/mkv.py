@@ -2,8 +2,9 @@
 
 open3d's wheel has ``open3d.io.AzureKinectMKVReader``, but it loads the SDK's ``libk4arecord.so``
 at run time and its Python metadata holds no camera calibration; so the Matroska container is
-read here. A k4arecorder file holds the tracks ``COLOR`` (MJPG, or raw BGRA), ``DEPTH`` (16-bit
-big-endian millimetres, ``b16g``), ``IR`` and ``IMU``, the device calibration as the attachment
+read here. A k4arecorder file holds the tracks ``COLOR`` (MJPG; other colour formats are
+refused), ``DEPTH`` (16-bit big-endian millimetres, ``b16g``), ``IR`` and ``IMU``, the device
+calibration as the attachment
 ``calibration.json``, and its modes as tags (``K4A_DEPTH_MODE``, ``K4A_COLOR_MODE``). The
 calibration is brought to the recorded modes as the SDK does (a crop and scale of the raw
 sensors' normalised intrinsics), and depth is registered into the colour camera with the
@@ -282,10 +283,9 @@ class MkvRecording(Recording):
                              f"{', '.join(self._tracks) or 'none'}); record colour and depth "
                              "with k4arecorder")
         colour, depth = self._tracks["COLOR"], self._tracks["DEPTH"]
-        if colour.fourcc not in ("MJPG", "BGRA") and colour.codec != "V_MJPEG":
+        if colour.fourcc != "MJPG" and colour.codec != "V_MJPEG":
             raise InputError(f"{path}: colour track format {colour.fourcc or colour.codec!r} is "
-                             "not supported (MJPG or BGRA32 are); record with "
-                             "k4arecorder -c 720p (MJPG)")
+                             "not supported (MJPG is: k4arecorder's default colour format)")
         if depth.fourcc != "b16g":
             raise InputError(f"{path}: depth track format {depth.fourcc!r} is not the Azure "
                              "Kinect's 16-bit depth (b16g)")
@@ -346,11 +346,7 @@ class MkvRecording(Recording):
         colour, depth = self._tracks["COLOR"], self._tracks["DEPTH"]
         f.seek(c_at)
         raw = f.read(c_n)
-        if colour.fourcc == "BGRA":
-            bgr = np.frombuffer(raw, np.uint8)[: colour.width * colour.height * 4].reshape(
-                colour.height, colour.width, 4)[:, :, :3]
-        else:
-            bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+        bgr = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
         if bgr is None or bgr.shape[:2] != (colour.height, colour.width):
             raise InputError(f"{self.path}: colour image at {stamp:.3f} s does not decode to "
                              f"{colour.width}x{colour.height}")
