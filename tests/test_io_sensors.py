@@ -223,6 +223,9 @@ def test_registered_depth_matches_the_rendered_registered_depth(
         assert rec.depth_camera is not None
         np.testing.assert_allclose(rec.depth_camera.T_colour_depth, T_COLOUR_DEPTH, atol=1e-6)
         frames = list(rec.frames())
+        # /tf_static holds only the depth camera's pose in the colour camera: no camera motion
+        # is missing from it.
+        assert not any("TF is present" in w for w in rec.warnings), rec.warnings
     assert len(frames) == 2
     want, got = two_cameras[1][0].depth, frames[1].depth
     # Colour pixels the depth camera sees: their rendered point projects inside its image.

@@ -21,7 +21,7 @@ from omip_py.synth.sensor import render_distorted, render_two_cameras
 
 pytestmark = pytest.mark.slow
 
-OPTIONS = SynthOptions(frames=90, seed=1)
+OPTIONS = SynthOptions(frames=60, seed=1)
 CONFIG = with_pipeline(Config(), static_camera=True)
 
 

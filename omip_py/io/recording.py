@@ -392,7 +392,9 @@ class BagRecording(Recording):
                 self._warn(f"{bad} frames could not be decoded and were skipped (first: "
                            f"{first_error})")
             self._warn_source()
-            if tf and with_pose < count:
+            # A camera frame at the root of TF (parent of the depth camera's frame, say) has no
+            # pose in it by design: nothing is missing.
+            if tf and with_pose < count and not tf.is_root(camera_frame):
                 self._warn(f"TF is present but {count - with_pose} of {count} frames have no "
                            f"transform to the camera frame {camera_frame!r}")
         if count == 0 and start is None and duration is None:

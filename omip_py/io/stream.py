@@ -174,6 +174,10 @@ class TfBuffer:
         """True when a transform to ``child`` has been stored."""
         return child in self._parent
 
+    def is_root(self, frame: str) -> bool:
+        """True when ``frame`` is the parent of a stored transform and has no parent itself."""
+        return frame not in self._parent and frame in self._parent.values()
+
     def root_of(self, frame: str) -> str:
         """The root of the tree ``frame`` hangs in (``frame`` itself when it has no parent)."""
         seen = set()
