@@ -293,6 +293,9 @@ class BagRecording(Recording):
         """
         if depth_info is None:
             return None
+        K = m.camera_info_matrix(depth_info)
+        if not (K[0, 0] > 0 and K[1, 1] > 0):
+            return None  # an uncalibrated CameraInfo shows nothing about the depth camera
         depth_intr = camera_of_info(depth_info, str(self.choice.depth_info), size)
         if (depth_intr.width, depth_intr.height) != size:
             depth_intr = depth_intr.scaled(*size)
@@ -309,7 +312,7 @@ class BagRecording(Recording):
         if found is None:
             if same:
                 return None
-            where = ("the RealSense stream extrinsics (…/tf/0) are missing" if self.realsense
+            where = ("the RealSense stream extrinsics (.../tf/0) are missing" if self.realsense
                      else f"there is no TF (/tf_static or /tf) from the depth frame "
                           f"{depth_frame!r} to the colour frame {rgb_frame!r}")
             (cw, ch), (dw, dh) = self._colour_size, size
