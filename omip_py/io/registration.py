@@ -117,7 +117,7 @@ def register_depth(depth: np.ndarray, depth_camera: CameraIntrinsics,
 def _neighbour_spans(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, uv: np.ndarray
                      ) -> tuple[np.ndarray, ...]:
     """How far (colour pixels) each depth pixel's neighbours on the same surface land from it:
-    |du|, |dv| towards the column and the row neighbours (the larger of the two sides), NaN
+    |du|, |dv| towards the column and the row neighbours (the mean of the two sides), NaN
     where no neighbour is on the same surface. Each (N,) for the pixels (rows, cols)."""
     H, W = depth.shape
     out = []
@@ -133,7 +133,8 @@ def _neighbour_spans(depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, uv: 
             pad = np.full((H, 1) if axis == 1 else (1, W), np.nan, dtype=np.float32)
             forward = np.concatenate([d, pad], axis=axis)
             backward = np.concatenate([pad, d], axis=axis)
-            out.append(np.fmax(forward, backward)[rows, cols])
+            f, b = forward[rows, cols], backward[rows, cols]
+            out.append(np.where(np.isnan(f), b, np.where(np.isnan(b), f, 0.5 * (f + b))))
     return tuple(out)
 
 
