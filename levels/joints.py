@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -51,6 +52,9 @@ from omip_py.models.joint_filters import (
     make_filters,
 )
 from omip_py.models.joint_models import cross, fit_circle, fit_line, nearest_point_on_line
+
+if TYPE_CHECKING:
+    from omip_py.models.refine import RefineResult
 
 __all__ = [
     "JointLevel",
@@ -207,7 +211,9 @@ class JointLevel:
         t = self.config.pos_floor_m**2
         return np.diag([r, r, r, t, t, t]) if dim == 6 else np.eye(3) * t
 
-    def _measurement(self, pair: _Pair, p: BodyState, c: BodyState, stamp: float):
+    def _measurement(
+        self, pair: _Pair, p: BodyState, c: BodyState, stamp: float
+    ) -> tuple[Measurement, np.ndarray, np.ndarray]:
         T_p_c = se3.relative_pose(p.pose, c.pose)
         cov_pc = se3.relative_pose_covariance(p.pose, p.pose_cov, c.pose, c.pose_cov)
         D = T_p_c @ se3.inverse(pair.T_ref)
@@ -234,7 +240,7 @@ class JointLevel:
         pair.pose_covs.append(cov_pc)
         lam = self._lambda
         lls: dict[str, float] = {}
-        born: list[str] = []
+        born: list[tuple[str, bool]] = []
         for name in ("rigid", "disconnected", "prismatic", "revolute"):
             f = pair.filters[name]
             was_initialized, restarts = f.initialized, f.n_restarts
@@ -326,7 +332,9 @@ class JointLevel:
             pair.arc = (n, sweep)
         return pair.arc[1]
 
-    def _posterior(self, pair: _Pair, scores: dict[str, float], m: Measurement) -> dict:
+    def _posterior(
+        self, pair: _Pair, scores: dict[str, float], m: Measurement
+    ) -> dict[str, float]:
         eff = dict(scores)
         margin = self.config.ineligible_margin_nats
         if not self._eligible(pair, "prismatic", m):
@@ -367,31 +375,31 @@ class JointLevel:
         T_c0_p = p_body.pose
         R_c0_p = T_c0_p[:3, :3]
         centroid = np.asarray(c_body.centroid, dtype=float)
-        base = dict(
+        if jtype not in ("prismatic", "revolute"):
+            return JointState(
+                pair.parent, pair.child, jtype, dict(pair.probabilities), in_tree=in_tree
+            )
+        f = pair.filters[jtype]
+        assert isinstance(f, (PrismaticFilter, RevoluteFilter))
+        axis = R_c0_p @ f.axis
+        value, rate = f.value, f.rate
+        lo, hi = f.value_range
+        if value < 0:
+            axis, value, rate, lo, hi = -axis, -value, -rate, -hi, -lo
+        axis_std = float(np.rad2deg(f.axis_std()))
+        if isinstance(f, RevoluteFilter):
+            pt = se3.transform_points(T_c0_p, f.point[None])[0]
+            point = nearest_point_on_line(pt, axis, centroid)
+            point_std = float(f.point_std())
+        else:
+            point = centroid
+            point_std = float(np.sqrt(np.trace(pair.history[-1].R[-3:, -3:]) / 3.0))
+        return JointState(
             parent=pair.parent,
             child=pair.child,
             type=jtype,
             probabilities=dict(pair.probabilities),
             in_tree=in_tree,
-        )
-        if jtype not in ("prismatic", "revolute"):
-            return JointState(**base)
-        f = pair.filters[jtype]
-        axis = R_c0_p @ f.axis  # type: ignore[attr-defined]
-        value, rate = f.value, f.rate
-        lo, hi = f.value_range
-        if value < 0:
-            axis, value, rate, lo, hi = -axis, -value, -rate, -hi, -lo
-        axis_std = float(np.rad2deg(f.axis_std()))  # type: ignore[attr-defined]
-        if jtype == "revolute":
-            pt = se3.transform_points(T_c0_p, f.point[None])[0]  # type: ignore[attr-defined]
-            point = nearest_point_on_line(pt, axis, centroid)
-            point_std = float(f.point_std())  # type: ignore[attr-defined]
-        else:
-            point = centroid
-            point_std = float(np.sqrt(np.trace(pair.history[-1].R[-3:, -3:]) / 3.0))
-        return JointState(
-            **base,
             axis=axis,
             point=point,
             value=float(value),
@@ -405,7 +413,9 @@ class JointLevel:
         """The latest online JointSet (the filters' own estimates)."""
         return self._online
 
-    def pair_probabilities(self, parent: int, child: int, whole_history: bool = False) -> dict:
+    def pair_probabilities(
+        self, parent: int, child: int, whole_history: bool = False
+    ) -> dict[str, float]:
         """Model posterior of a pair (bounded memory, or over its whole history)."""
         pair = self._pairs[(parent, child)]
         return dict(pair.history_probabilities if whole_history else pair.probabilities)
@@ -453,7 +463,13 @@ class JointLevel:
             covs[child] = 0.5 * (cov + cov.T)
         return BodyPrediction(stamp, poses, covs)
 
-    def _predicted_parent(self, parent: int, dt: float, poses: dict, covs: dict):
+    def _predicted_parent(
+        self,
+        parent: int,
+        dt: float,
+        poses: dict[int, np.ndarray],
+        covs: dict[int, np.ndarray],
+    ) -> tuple[np.ndarray, np.ndarray]:
         if parent in poses:
             return poses[parent], covs[parent]
         body = self._bodies.get(parent)
@@ -462,7 +478,9 @@ class JointLevel:
         step = np.asarray(body.twist, dtype=float) * dt
         return body.pose @ se3.exp(step), body.pose_cov + body.twist_cov * dt**2
 
-    def _advance(self, pair: _Pair, dt: float):
+    def _advance(
+        self, pair: _Pair, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Relative pose of the pair advanced by dt along its joint: (T_p_c, cov, g, var)."""
         T_p_c, cov_pc = pair.poses[-1], pair.pose_covs[-1]
         f = pair.filters.get(pair.type)
@@ -532,7 +550,7 @@ class JointLevel:
         self._refined = {(j.parent, j.child): j for j in out}
         return refined
 
-    def _refined_state(self, js: JointState, pair: _Pair, res) -> JointState:
+    def _refined_state(self, js: JointState, pair: _Pair, res: RefineResult) -> JointState:
         T_c0_p = self._bodies[pair.parent].pose
         axis = T_c0_p[:3, :3] @ res.axis
         values = res.values

@@ -209,7 +209,7 @@ def robust_log_likelihood(
     parts["inlier"] = np.log(w_in) + l_in
     top = max(parts.values())
     ll = top + float(np.log(sum(np.exp(v - top) for v in parts.values())))
-    return ll, max(parts, key=parts.get)
+    return ll, max(parts, key=lambda name: parts[name])
 
 
 def _position_noise(R: np.ndarray) -> float:
@@ -837,7 +837,7 @@ class FreeMotionFilter(JointFilter):
             return
         assert self.ekf is not None
         F, Q = self._model_transition(dt)
-        step = self.ekf.x[6:] * dt if self.pose else None
+        step = self.ekf.x[6:] * dt
         self.ekf.F, self.ekf.Q = F, Q
         self.ekf.predict()
         if self.pose:

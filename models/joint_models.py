@@ -245,15 +245,18 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.nd
         from the circle (m)).
     """
     fit = _circle(points, points)
-    d = _circle_distances(points, *fit)
+    d = _circle_distances(points, *fit[:3])
     kept = _trimmed(points, d)
     fit = _circle(kept, points)
     n, centre, r, ang = fit
-    dk = _circle_distances(kept, n, centre, r, None)
+    dk = _circle_distances(kept, n, centre, r)
     return n, centre, r, ang, float(np.sqrt(np.mean(dk**2)))
 
 
-def _circle(points: np.ndarray, all_points: np.ndarray):
+def _circle(
+    points: np.ndarray, all_points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """(normal, centre, radius, angles of all_points) of a circle fitted to points."""
     m = points.mean(axis=0)
     X = points - m
     _, _, Vt = np.linalg.svd(X, full_matrices=False)
@@ -281,7 +284,9 @@ def _circle(points: np.ndarray, all_points: np.ndarray):
     return n, centre, r, ang
 
 
-def _circle_distances(points, n, centre, r, _ang) -> np.ndarray:
+def _circle_distances(
+    points: np.ndarray, n: np.ndarray, centre: np.ndarray, r: float
+) -> np.ndarray:
     X = points - centre
     h = X @ n
     radial = np.linalg.norm(X - np.outer(h, n), axis=1)

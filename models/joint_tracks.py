@@ -9,6 +9,7 @@ pose by one perturbed by 10-30 deg and 5-20 cm.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -181,7 +182,8 @@ def poses_to_track(poses: np.ndarray, positions_only: bool = False) -> np.ndarra
         return t.copy()
     quats = []
     for T in poses:
-        q = gtsam.Rot3(T[:3, :3]).toQuaternion()
+        # gtsam's stubs leave its Quaternion's accessors untyped.
+        q: Any = gtsam.Rot3(T[:3, :3]).toQuaternion()
         quats.append([q.x(), q.y(), q.z(), q.w()])
     return np.hstack([t, np.array(quats)])
 
@@ -205,7 +207,7 @@ def significant_frame(
 
 def axis_error_deg(axis: np.ndarray, truth: np.ndarray) -> float:
     """Angle (deg) between an estimated and a true axis, ignoring their orientation."""
-    c = abs(float(np.dot(axis, truth)) / (np.linalg.norm(axis) * np.linalg.norm(truth)))
+    c = abs(float(np.dot(axis, truth)) / float(np.linalg.norm(axis) * np.linalg.norm(truth)))
     return float(np.rad2deg(np.arccos(min(c, 1.0))))
 
 
@@ -298,7 +300,9 @@ def _waypoint_profile(u: np.ndarray, waypoints: list[tuple[float, float]]) -> np
     return v[k] + (v[k + 1] - v[k]) * 0.5 * (1.0 - np.cos(np.pi * s))
 
 
-def _profile_waypoints(spec: LoggedTrackSpec, rng: np.random.Generator) -> list:
+def _profile_waypoints(
+    spec: LoggedTrackSpec, rng: np.random.Generator
+) -> list[tuple[float, float]]:
     """Normalised (time, value) waypoints: rest, opening with stops and a reversal, rest."""
     start, end = rng.uniform(0.03, 0.12), rng.uniform(0.85, 0.97)
     levels = [0.0]
