@@ -512,6 +512,11 @@ class RigidFilter(JointFilter):
         return
 
 
+def _block_std(P: np.ndarray) -> float:
+    """The largest 1-sigma of a covariance block."""
+    return float(np.sqrt(max(float(np.linalg.eigvalsh(P).max()), 0.0)))
+
+
 def _frame_dt(history: list[Measurement]) -> float:
     if len(history) >= 2 and history[-1].stamp > history[-2].stamp:
         return history[-1].stamp - history[-2].stamp
@@ -540,11 +545,16 @@ class PrismaticFilter(JointFilter):
         dt = _frame_dt(history)
         rate = float(np.dot(pts[-1] - pts[-2], a)) / dt if len(history) >= 2 else 0.0
         sp = self._d_pos_noise(m)
+        rate_var = (2.0 * sp / dt) ** 2
+        if self.initialized and self.ekf is not None:
+            # A refit while tracking: the fit renews the axis, the filter keeps the rate it
+            # has learnt (restarting it would cost the model its predictions for a few frames).
+            rate, rate_var = float(self.ekf.x[3]), float(self.ekf.P[3, 3])
         self.axis, self.B = a, tangent_basis(a)
         ang_std = min(1.0, 2.0 * sp / max(abs(q_now), 1e-6))
         self._new_ekf(
             np.array([0.0, 0.0, q_now, rate]),
-            np.diag([ang_std**2, ang_std**2, sp**2, (2.0 * sp / dt) ** 2]),
+            np.diag([ang_std**2, ang_std**2, sp**2, rate_var]),
         )
         self._fit_travel = self._travel(m)
         self._extend_range(pts @ a)
@@ -690,7 +700,21 @@ class RevoluteFilter(JointFilter):
         span = max(abs(theta), 1e-3)
         ang_std = float(np.clip(4.0 * sp / (r * span), 0.01, 1.0))
         pt_std = float(np.clip(4.0 * sp / span, 0.005, 2.0))
-        self._start(n, p, theta, rate, ang_std, pt_std, sp / max(r, 1e-3), dt)
+        theta_std = sp / max(r, 1e-3)
+        rate_var = None
+        if self.initialized and self.ekf is not None:
+            # A refit while tracking keeps the filter's rate (see the prismatic filter).
+            rate, rate_var = float(self.ekf.x[5]), float(self.ekf.P[5, 5])
+            if float(np.dot(n, self.axis)) < 0:
+                rate = -rate
+            # The fit's uncertainty is a bound for the first fit of a short arc; a filter that
+            # has tracked the arc knows its geometry better, unless the refit moved it further.
+            P = self.ekf.P
+            ang_shift = float(np.arccos(min(abs(float(np.dot(n, self.axis))), 1.0)))
+            pt_shift = float(np.linalg.norm(p - nearest_point_on_line(self.point, self.axis, x0)))
+            ang_std = min(ang_std, max(_block_std(P[:2, :2]), ang_shift))
+            pt_std = min(pt_std, max(_block_std(P[2:4, 2:4]), pt_shift))
+        self._start(n, p, theta, rate, ang_std, pt_std, theta_std, dt, rate_var)
         self._fit_travel = travel
         self._extend_range(ang)
 
@@ -704,7 +728,10 @@ class RevoluteFilter(JointFilter):
         pt_std: float,
         theta_std: float,
         dt: float,
+        rate_var: float | None = None,
     ) -> None:
+        if rate_var is None:
+            rate_var = (2.0 * theta_std / dt) ** 2
         self.axis, self.B, self.point = a, tangent_basis(a), p
         self._new_ekf(
             np.array([0.0, 0.0, 0.0, 0.0, theta, rate]),
@@ -715,7 +742,7 @@ class RevoluteFilter(JointFilter):
                     pt_std**2,
                     pt_std**2,
                     theta_std**2,
-                    (2.0 * theta_std / dt) ** 2,
+                    rate_var,
                 ]
             ),
         )

@@ -44,6 +44,7 @@ __all__ = [
     "revolute_twist_jacobian",
     "pose_residual",
     "position_residual",
+    "path_spikes",
     "fit_line",
     "fit_circle",
     "nearest_point_on_line",
@@ -207,15 +208,54 @@ def _trimmed(points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
     return points[keep] if keep.sum() >= max(3, len(points) // 2) else points
 
 
+def path_spikes(points: np.ndarray) -> np.ndarray:
+    """Which points (N, 3) of a sampled path are isolated spikes (N,) bool.
+
+    A point is compared with the coordinate-wise median of the five samples around it: along a
+    path that moves monotonically in a coordinate the median is the point itself, whatever the
+    speed or the sampling, so only a sample that leaves the path for one or two samples (a gross
+    outlier) stands out (the first and the last point are never spikes). Spikes are residuals
+    beyond three robust sigmas of the residuals and beyond 5 mm (about the residual of a turning
+    point); at most a quarter of the points.
+
+    Least-squares fits of a short path are otherwise led by one gross pose: a 12 cm outlier
+    among the first 5 cm of a slide turns the line's direction towards itself.
+    """
+    n = len(points)
+    if n < 5:
+        return np.zeros(n, bool)
+    pad = np.concatenate([points[:1], points[:1], points, points[-1:], points[-1:]])
+    windows = np.stack([pad[k : k + n] for k in range(5)])
+    # The end points are repeated, so the two points at each end are judged on half a window:
+    # the first and the last are never spikes (the first is the reference of every track, the
+    # last is judged by the filters' gates as it comes).
+    med = np.median(windows, axis=0)
+    r = np.linalg.norm(points - med, axis=1)
+    threshold = max(3.0 * 1.4826 * float(np.median(r)), _SPIKE_FLOOR_M)
+    spikes = r > threshold
+    if spikes.sum() > n // 4:
+        spikes = r > np.sort(r)[-(n // 4) - 1]
+    return spikes
+
+
+_SPIKE_FLOOR_M = 0.005
+
+
+def _unspiked(points: np.ndarray) -> np.ndarray:
+    return points[~path_spikes(points)]
+
+
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares line through points (N, 3), refitted once without outlying points.
+    """Least-squares line through points (N, 3) without the path's spikes (``path_spikes``),
+    refitted once without outlying points.
 
     Returns:
         (unit direction (3,) pointing from the first point towards the last, centroid (3,),
         RMS distance of the kept points from the line in metres).
     """
-    _, _, d = _line(points)
-    a, c, d_kept = _line(_trimmed(points, d))
+    clean = _unspiked(points)
+    _, _, d = _line(clean)
+    a, c, d_kept = _line(_trimmed(clean, d))
     if np.dot(points[-1] - points[0], a) < 0:
         a = -a
     return a, c, float(np.sqrt(np.mean(d_kept**2)))
@@ -234,7 +274,8 @@ def _line_distances(points: np.ndarray, a: np.ndarray, c: np.ndarray) -> np.ndar
 
 
 def fit_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
-    """Least-squares circle arc through points (N, 3), N >= 3, refitted once without outliers.
+    """Least-squares circle arc through points (N, 3), N >= 3, without the path's spikes
+    (``path_spikes``), refitted once without outliers.
 
     The plane comes from an SVD, the circle in it from a Kasa fit.
 
@@ -244,9 +285,10 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.nd
         normal measured from the first point, unwrapped, and the RMS distance of the kept points
         from the circle (m)).
     """
-    fit = _circle(points, points)
-    d = _circle_distances(points, *fit[:3])
-    kept = _trimmed(points, d)
+    clean = _unspiked(points)
+    fit = _circle(clean, points)
+    d = _circle_distances(clean, *fit[:3])
+    kept = _trimmed(clean, d)
     fit = _circle(kept, points)
     n, centre, r, ang = fit
     dk = _circle_distances(kept, n, centre, r)
