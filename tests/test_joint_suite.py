@@ -7,6 +7,7 @@ import pytest
 
 from omip_py.levels.joints import estimate_track
 from omip_py.models.joint_filters import outlier_log_density, robust_log_likelihood
+from omip_py.models.joint_models import path_spikes
 from omip_py.models.joint_tracks import (
     LoggedTrackSpec,
     axis_error_deg,
@@ -69,3 +70,40 @@ def test_generated_suite_subset_types_right():
     three = [ok for s, ok in rows if s.positions_only]
     assert len(wrong) <= 4, f"wrong: {wrong}"
     assert np.mean(three) >= 0.9, f"wrong: {wrong}"
+
+
+def test_one_gross_position_early_in_a_slide_does_not_turn_its_axis():
+    # A 3-DoF slide of 13 cm in 58 samples with a stop, whose 8th sample, still at rest, is 12 cm
+    # off: the line that starts and refits the prismatic filter is fitted after the first 2-5 cm,
+    # and a least-squares line through that outlier points at it. The path's spikes are left out
+    # of the fits, and a refit keeps the rate the filter has learnt; without both the slide ends
+    # disconnected.
+    spec = LoggedTrackSpec(
+        kind="prismatic", positions_only=True, n=58, extent=0.128, radius=0.34,
+        horizontal=False, rot_noise_deg=1.5, pos_noise_m=0.0024, outlier_rate=0.01,
+        flip_rate=0.0, stops=1, reversal=False, irregular=False, seed=579553631,
+    )
+    g = logged_track(spec)
+    assert g.outliers[7]
+    est = estimate_track(poses_to_track(g.poses, positions_only=True), g.stamps)
+    assert est.online.type == "prismatic"
+    assert est.refined is not None and axis_error_deg(est.refined.axis, g.axis) < 2.0
+
+
+def test_path_spikes_are_the_gross_samples_only():
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 80)
+    # A fast arc (4 cm a sample) with 3 mm of noise and a stop in the middle.
+    ang = 1.5 * np.clip(np.where(t < 0.5, 2 * t, np.where(t < 0.6, 1.0, 2 * t - 0.2)), 0, 1.6)
+    path = np.stack([0.4 * np.cos(ang), 0.4 * np.sin(ang), np.zeros_like(ang)], axis=1)
+    path += rng.normal(0.0, 0.003, path.shape)
+    # A genuine sample may be flagged now and then (a noisy one at rest; on a fast path, the
+    # neighbours of a gross one, whose windows it shifts): it is only left out of a fit. Gross
+    # samples never stay in.
+    assert path_spikes(path).sum() <= 1
+    gross = [5, 30, 31, 60]
+    path[gross] += rng.normal(0.0, 0.1, (4, 3))
+    found = set(np.nonzero(path_spikes(path))[0].tolist())
+    assert set(gross) <= found
+    elsewhere = [k for k in found if min(abs(k - g) for g in gross) > 2]
+    assert len(elsewhere) <= 1
