@@ -47,6 +47,11 @@ from omip_py.levels.features_depth import (
 __all__ = ["FeatureTracker"]
 
 
+_NOISE_EVERY = 15
+"""Frames between two measurements of the image noise on the image itself (it drifts slowly; the
+LK residuals measure it on every frame)."""
+
+
 def _check_config(config: FeaturesConfig) -> None:
     problems = []
     if config.max_features < 1:
@@ -104,6 +109,9 @@ class FeatureTracker:
         self._ages = np.zeros(0, np.int64)
         self._evidence = np.zeros(0)
         self._residual_sigma = math.inf
+        self._image_sigma: float | None = None
+        self._sigma_frame = 0
+        self._frames = 0
 
     # ------------------------------------------------------------------------------------------
     def correct(self, frame: Frame, prediction: FeaturePrediction | None) -> FeatureSet:
@@ -171,6 +179,7 @@ class FeatureTracker:
         lost_ids = np.setdiff1d(prev_ids, ids)
 
         self._grey = grey
+        self._frames += 1
         self._shape = grey.shape
         self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
         self._evidence = np.concatenate([evidence, np.zeros(new_ids.size)])
@@ -342,7 +351,9 @@ class FeatureTracker:
         detector's block, the floor over the tracker's window and the floor at the block (see
         ``corner_noise_factor``)."""
         c = self.config
-        sigma = min(image_noise_sigma(grey), self._residual_sigma)
+        if self._image_sigma is None or self._frames - self._sigma_frame >= _NOISE_EVERY:
+            self._image_sigma, self._sigma_frame = image_noise_sigma(grey), self._frames
+        sigma = min(self._image_sigma, self._residual_sigma)
         window_cap = c.max_corner_eigen * noise_eigen(1.0, c.lk_window_px) / noise_eigen(
             1.0, c.block_size)
         block = min(c.corner_noise_factor * noise_eigen(sigma, c.block_size), c.max_corner_eigen)

@@ -170,9 +170,12 @@ def corner_candidates(
     keep = strength >= thresh[cell_of(grid, pixels)]
     if window_px > 0 and keep.any():
         # Textured above the noise at the detector's scale (fine texture) or over the tracker's
-        # window (blurred or faint texture, whose small-block corners are weak).
-        win = np.asarray(cv2.cornerMinEigenVal(grey, window_px, ksize=3))
-        keep &= (strength >= strong_eigen) | (win[rows, cols] >= min_window_eigen)
+        # window (blurred or faint texture, whose small-block corners are weak); the window's
+        # structure tensor is computed only when some corner needs it.
+        weak = keep & (strength < strong_eigen)
+        if weak.any():
+            win = np.asarray(cv2.cornerMinEigenVal(grey, window_px, ksize=3))
+            keep &= ~weak | (win[rows, cols] >= min_window_eigen)
     pixels, rows, cols = pixels[keep], rows[keep], cols[keep]
     # Ranked by strength relative to the strongest corner within a cell's size around each: a
     # weakly textured surface sharing a cell with a busy one still offers its best corners first.
