@@ -378,9 +378,11 @@ def run(
     config = config or Config()
     t_start = time.perf_counter()
     tracker = Tracker(config)
-    writer = OutputWriter(out_dir, plots=plots, video=video) if out_dir is not None else None
+    writer: OutputWriter | None = None
     interrupted = False
     with open_recording(path, **reader_options) as rec:
+        # The output folder is made once the input has opened: an unreadable input leaves nothing.
+        writer = OutputWriter(out_dir, plots=plots, video=video) if out_dir is not None else None
         try:
             for frame in rec.frames(start=start, duration=duration, max_frames=max_frames):
                 est = tracker.step(frame)

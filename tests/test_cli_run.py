@@ -84,7 +84,16 @@ def test_missing_input_exits_2_naming_it(tmp_path: Path,
     missing = tmp_path / "nowhere.bag"
     assert main(["run", str(missing), "--out", str(tmp_path / "out")]) == 2
     assert "nowhere.bag" in capsys.readouterr().err
-    assert not (tmp_path / "out" / "result.json").exists()
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreadable_input_exits_2_and_leaves_no_output_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "broken.bag"
+    bad.write_bytes(b"not a bag at all")
+    assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    assert "broken.bag" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 def test_unknown_setting_exits_2_naming_it(tmp_path: Path,
