@@ -50,10 +50,11 @@ def run_live(sensor: Sensor, config: Config | None = None, *, out_dir: str | Pat
     tracker = Tracker(config)
     warnings: list[str] = []
     t_start = time.perf_counter()
+    writer: OutputWriter | None = None
     sensor.start()
-    # The output folder is made once the camera has started: a missing camera leaves nothing.
-    writer = OutputWriter(out_dir, plots=plots, video=video) if out_dir is not None else None
     try:
+        # The output folder is made once the camera has started: a missing camera leaves nothing.
+        writer = OutputWriter(out_dir, plots=plots, video=video) if out_dir is not None else None
         while max_frames is None or tracker.frames_processed < max_frames:
             if duration is not None and time.perf_counter() - t_start >= duration:
                 break
