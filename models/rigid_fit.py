@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["kabsch", "kabsch_batch", "RansacResult", "ransac_rigid"]
+__all__ = [
+    "kabsch", "kabsch_batch", "RansacResult", "ransac_rigid", "rotations_from_cross_covariance",
+]
 
 
 def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -53,15 +55,20 @@ def kabsch_batch(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     mp = P.mean(axis=1, keepdims=True)
     mq = Q.mean(axis=1, keepdims=True)
-    H = np.einsum("mki,mkj->mij", P - mp, Q - mq)
+    R = rotations_from_cross_covariance(np.einsum("mki,mkj->mij", P - mp, Q - mq))
+    t = mq[:, 0] - np.einsum("mij,mj->mi", R, mp[:, 0])
+    return R, t
+
+
+def rotations_from_cross_covariance(H: np.ndarray) -> np.ndarray:
+    """The rotations (M, 3, 3) of Kabsch fits from their centred cross-covariances H (M, 3, 3)
+    (sum over points of (p - mean p)(q - mean q)^T): R maximises trace(R H), det R = +1."""
     U, _, Vt = np.linalg.svd(H)
     V = np.transpose(Vt, (0, 2, 1))
     d = np.sign(np.linalg.det(V @ np.transpose(U, (0, 2, 1))))
     d[d == 0] = 1.0
     V[:, :, 2] *= d[:, None]
-    R = V @ np.transpose(U, (0, 2, 1))
-    t = mq[:, 0] - np.einsum("mij,mj->mi", R, mp[:, 0])
-    return R, t
+    return V @ np.transpose(U, (0, 2, 1))
 
 
 @dataclass(frozen=True)

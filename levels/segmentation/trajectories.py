@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import cKDTree
 
 from omip_py.levels.segmentation.base import Segmentation, checked_points
-from omip_py.models.rigid_fit import kabsch_batch
+from omip_py.models.rigid_fit import kabsch_batch, rotations_from_cross_covariance
 
 __all__ = [
     "TrackWindow",
@@ -138,13 +138,7 @@ def merge_rigid(
         nb, pb, qb, hb = moments[b]
         n = na + nb
         mp, mq = (pa + pb) / n, (qa + qb) / n
-        H = ha + hb - n * np.einsum("i,sj->sij", mp, mq)
-        U, _, Vt = np.linalg.svd(H)
-        V = np.transpose(Vt, (0, 2, 1))
-        d = np.sign(np.linalg.det(V @ np.transpose(U, (0, 2, 1))))
-        d[d == 0] = 1.0
-        V[:, :, 2] *= d[:, None]
-        R = V @ np.transpose(U, (0, 2, 1))
+        R = rotations_from_cross_covariance(ha + hb - n * np.einsum("i,sj->sij", mp, mq))
         t = mq - np.einsum("sij,j->si", R, mp)
         m = (labels == a) | (labels == b)
         fit = np.einsum("sij,kj->ski", R, P[m]) + t[:, None, :]
