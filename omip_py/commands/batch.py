@@ -8,7 +8,7 @@ import sys
 import time
 from typing import TYPE_CHECKING, TextIO
 
-from omip_py.commands.run import add_run_options, config_from_args
+from omip_py.commands.run import StatusLine, add_run_options, config_from_args
 from omip_py.errors import UsageError
 
 if TYPE_CHECKING:
@@ -98,12 +98,11 @@ def run(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
-class ProgressLine:
+class ProgressLine(StatusLine):
     """The batch's progress on one terminal line; a log line per finished recording otherwise."""
 
     def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
+        super().__init__(stream)
         self.last = ""
 
     def update(self, p: BatchProgress) -> None:
@@ -114,17 +113,7 @@ class ProgressLine:
         if line == self.last:
             return
         self.last = line
-        if self.tty:
-            self.stream.write("\r" + line.ljust(100))
-            self.stream.flush()
-        else:
-            print(line, file=self.stream)
-
-    def done(self) -> None:
-        """End the progress line."""
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.show(line, max(100, len(line)))
 
 
 def report(result: BatchResult) -> str:

@@ -129,12 +129,33 @@ def _input_name(path: Path) -> str:
     return name or "input"
 
 
-class Progress:
-    """A one-line progress display on a terminal; plain log lines every second otherwise."""
+class StatusLine:
+    """One line rewritten in place on a terminal; a plain log line each time otherwise."""
 
     def __init__(self, stream: TextIO) -> None:
         self.stream = stream
         self.tty = stream.isatty()
+
+    def show(self, line: str, width: int) -> None:
+        """Show ``line`` (cut and padded to ``width`` on a terminal)."""
+        if self.tty:
+            self.stream.write("\r" + line[:width].ljust(width))
+            self.stream.flush()
+        else:
+            print(line, file=self.stream)
+
+    def done(self) -> None:
+        """End the line."""
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+class Progress(StatusLine):
+    """A one-line progress display on a terminal; plain log lines every second otherwise."""
+
+    def __init__(self, stream: TextIO) -> None:
+        super().__init__(stream)
         self.t0 = time.perf_counter()
         self.n = 0
         self.last_print = 0.0
@@ -155,16 +176,7 @@ class Progress:
         ) or "none yet"
         line = (f"frame {est.frame_index:5d}  {fps:5.1f} fps  bodies {len(est.bodies.bodies)}"
                 f"  joints: {joints}")
-        if self.tty:
-            self.stream.write("\r" + line[:160].ljust(160))
-            self.stream.flush()
-        else:
-            print(line, file=self.stream)
-
-    def done(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.show(line, 160)
 
 
 def summary(result: Result) -> str:
