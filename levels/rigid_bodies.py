@@ -19,102 +19,50 @@ Every frame (``correct``):
 
 ``predict`` then gives level 1 the position of every assigned feature at the next frame, from the
 winning hypothesis of each body, in the camera frame predicted for that frame.
+
+This module wires the steps together and founds the bodies; the steps live beside it: the camera
+and the static body in ``rigid_bodies_static``, a moving body's filter in ``rigid_bodies_tracking``,
+the members and their assignment in ``rigid_bodies_membership``, the search for new bodies in
+``rigid_bodies_birth`` and the feature history in ``rigid_bodies_tracks``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
-from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
-from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.levels.rigid_bodies_membership import (
+    STATIC_BODY,
+    Members,
+    assign_free,
+    review_members,
+)
+from omip_py.levels.rigid_bodies_static import (
+    correct_static,
+    extrapolated_camera,
+    fit_camera_pose,
+)
+from omip_py.levels.rigid_bodies_tracking import (
+    Body,
+    correct_body,
+    predicted_pose,
+    reset_covariance,
+)
+from omip_py.levels.rigid_bodies_tracks import FeatureHistory
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
-from omip_py.models.rigid_fit import ransac_rigid
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
-STATIC_BODY = 0
 _DEFAULT_DT = 1.0 / 30.0
-_SURFACE_POINTS = 400
-
-
-@dataclass
-class _Members:
-    """The features supporting one body: ids (K,), body-frame coordinates (K, 3), observation
-    counts (K,) and consecutive frames outside the gate (K,)."""
-
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    points_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    nobs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    misses: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-    def keep(self, mask: np.ndarray) -> np.ndarray:
-        """Keep the members where mask is True; returns the ids dropped."""
-        dropped = self.ids[~mask]
-        self.ids, self.points_b = self.ids[mask], self.points_b[mask]
-        self.nobs, self.misses = self.nobs[mask], self.misses[mask]
-        return dropped
-
-    def add(self, ids: np.ndarray, points_b: np.ndarray) -> None:
-        self.ids = np.concatenate([self.ids, np.asarray(ids, np.int64)])
-        self.points_b = np.concatenate([self.points_b, points_b])
-        self.nobs = np.concatenate([self.nobs, np.ones(len(ids), np.int64)])
-        self.misses = np.concatenate([self.misses, np.zeros(len(ids), np.int64)])
-
-    def observe(self, inliers: np.ndarray, points_b: np.ndarray, memory: int) -> None:
-        """Fold the inliers' new body-frame coordinates (K, 3) into the means of their first
-        ``memory`` observations. The mean then stays fixed: a mean that kept adapting would follow
-        a feature that slowly leaves its body, and the body (the camera pose, for the static one)
-        would be dragged along with it."""
-        w = np.where(inliers & (self.nobs < memory), 1.0 / (self.nobs + 1), 0.0)[:, None]
-        self.points_b = self.points_b + w * (points_b - self.points_b)
-        self.nobs = np.where(inliers, self.nobs + 1, self.nobs)
-        self.misses = np.where(inliers, 0, self.misses + 1)
-
-
-@dataclass
-class _Body:
-    id: int
-    first_frame: int
-    est: BodyEstimate
-    members: _Members
-    poses: dict[int, np.ndarray]
-    winner: str = "constant_velocity"
-    low_frames: int = 0
-    fallbacks: int = 0
-    seen: tuple[int, np.ndarray] | None = None
-    """The last frame at which features supported the body, and its pose then."""
-    surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    """Body-frame coordinates of features it has held (the latest ``_SURFACE_POINTS``): where to
-    recognise the part when it comes back after its retirement."""
-
-    def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
-        self.members.add(ids, points_b)
-        self.surface = np.concatenate([self.surface, points_b])[-_SURFACE_POINTS:]
-
-    def seen_pose_at(self, frame: int) -> np.ndarray:
-        """The pose at a frame, held at the last one seen after it (no coasting)."""
-        if self.seen is not None and frame >= self.seen[0]:
-            return self.seen[1]
-        return self.pose_at(frame)
-
-    def pose_at(self, frame: int) -> np.ndarray:
-        if frame < self.first_frame:
-            return np.eye(4)
-        return self.poses.get(frame, self.est.pose)
 
 
 class RigidBodyLevel:
@@ -152,9 +100,9 @@ class RigidBodyLevel:
         self._rng = np.random.default_rng(c.seed)
         self._history = FeatureHistory(c.history_frames)
         self._stamps: dict[int, float] = {}
-        self._static = _Members()
-        self._bodies: list[_Body] = []
-        self._dormant: list[_Body] = []
+        self._static = Members()
+        self._bodies: list[Body] = []
+        self._dormant: list[Body] = []
         self._next_id = 1
         self._frame: int | None = None
         self._stamp: float | None = None
@@ -229,52 +177,25 @@ class RigidBodyLevel:
             return np.asarray(T_c0_ck, dtype=float)
         if self.static_camera or self._frame is None:
             return np.eye(4)
-        prior = self._extrapolated_camera(dt)
         rows = np.array([row[i] for i in self._static.ids.tolist()], dtype=np.int64)
-        c = self.config
-        fit = estimate_camera_pose(
-            self._static.points_b,
+        return fit_camera_pose(
+            self._static,
             np.asarray(features.points, dtype=float)[rows],
             np.asarray(features.covariances, dtype=float)[rows],
-            c.camera_threshold_m,
-            c.ransac_iterations,
+            extrapolated_camera(self._cameras, dt),
             self._rng,
-            c.camera_min_features,
-            c.gate_chi2,
-            c.feature_model_std_m,
-            c.camera_coverage_cell,
+            self.config,
         )
-        return prior if fit is None else fit.T
-
-    def _extrapolated_camera(self, dt: float) -> np.ndarray:
-        if not self._cameras:
-            return np.eye(4)
-        if len(self._cameras) == 1:
-            return self._cameras[-1][1].copy()
-        (s0, T0), (s1, T1) = self._cameras
-        return extrapolate_pose(T1, T0, s1 - s0, dt)
 
     def _correct_static(
         self, row: dict[int, int], z: np.ndarray, C: np.ndarray, off: np.ndarray
     ) -> None:
-        m = self._static
-        if len(m) == 0:
-            return
-        rows = np.array([row[i] for i in m.ids.tolist()])
-        r = z[rows] - m.points_b
-        S = C[rows] + np.eye(3) * self.config.feature_model_std_m**2
-        d2 = np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0])
-        inl = d2 < self.config.gate_chi2
-        m.observe(inl, z[rows], self.config.body_coordinate_memory)
-        # Level 1's flag confirms that an outlier left the static body; without it, an outlier is
-        # given a few frames (a bad depth reading, a camera pose slightly off).
-        left = off[rows] & ~inl
-        freed = m.keep(~left & (m.misses <= self.config.max_feature_misses))
-        self._note_freed(freed, STATIC_BODY)
+        rows = np.array([row[i] for i in self._static.ids.tolist()], dtype=np.int64)
+        self._note_freed(correct_static(self._static, rows, z, C, off, self.config), STATIC_BODY)
 
     def _correct_body(
         self,
-        body: _Body,
+        body: Body,
         k: int,
         row: dict[int, int],
         z: np.ndarray,
@@ -282,96 +203,14 @@ class RigidBodyLevel:
         prediction: BodyPrediction | None,
         dt: float,
     ) -> None:
-        c, m = self.config, body.members
-        if len(m) == 0:
-            body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, None)
-            body.poses[k] = body.est.pose
-            body.low_frames += 1
-            return
-        rows = np.array([row[i] for i in m.ids.tolist()])
-        zb, Cb = z[rows], C[rows]
-        name, pred, inl = self._select_hypothesis(body, m.points_b, zb, Cb, prediction, dt)
-        est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], self._noise)
-        r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, self._noise)
-        inl = d2 < c.gate_chi2
-        error = float(np.median(np.linalg.norm(r, axis=1)))
-        if (inl.sum() < c.min_features or error > c.ransac_error_m) and c.use_ransac_fallback:
-            fit = ransac_rigid(
-                m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, self._rng
-            )
-            if fit.n_inliers >= c.min_features:
-                centre = m.points_b.mean(axis=0)
-                est = BodyEstimate(fit.T, body.est.twist.copy(), self._reset_cov(centre))
-                inl = fit.inliers
-                body.fallbacks += 1
-        body.est, body.winner = est, name
-        body.poses[k] = est.pose
-        body.seen = (k, est.pose)
-        for f in [f for f in body.poses if f < k - c.history_frames]:
-            del body.poses[f]
-        m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
-        self._note_freed(m.keep(m.misses <= c.max_feature_misses), body.id)
-        body.low_frames = 0 if len(m) >= c.min_features else body.low_frames + 1
-
-    def _select_hypothesis(
-        self,
-        body: _Body,
-        points_b: np.ndarray,
-        z: np.ndarray,
-        C: np.ndarray,
-        prediction: BodyPrediction | None,
-        dt: float,
-    ) -> tuple[str, BodyEstimate, np.ndarray]:
-        """The motion hypothesis the features support best: inlier count, then likelihood.
-
-        Every hypothesis's support is counted with the constant-velocity innovation covariance: a
-        hypothesis that widens the body's uncertainty (the stop gives up the velocity) would
-        otherwise win by the features its wider gate lets in -- a neighbouring part's, moving
-        almost alike -- while it predicts the body's own features worse.
-        """
-        c = self.config
-        centre = points_b.mean(axis=0)
-        hyps = {
-            "constant_velocity": body_ekf.predict_constant_velocity(
-                body.est, dt, self._noise, centre
-            ),
-            "stop": body_ekf.predict_stop(body.est, dt, self._noise, centre),
-        }
-        if prediction is not None and body.id in prediction.poses:
-            hyps["kinematic"] = body_ekf.predict_to_pose(
-                body.est,
-                prediction.poses[body.id],
-                dt,
-                self._noise,
-                prediction.covariances.get(body.id),
-                centre,
-            )
-        scored = []
-        S_ref = None
-        for name, h in hyps.items():
-            r, d2, S = body_ekf.innovations(h, points_b, z, C, self._noise)
-            if S_ref is None:
-                S_ref = S
-            d2_ref = np.einsum("ni,ni->n", r, np.linalg.solve(S_ref, r[..., None])[..., 0])
-            inl = d2_ref < c.gate_chi2
-            loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + np.linalg.slogdet(S)[1].sum())
-            scored.append((int(inl.sum()), loglik, name, h, inl))
-        best_count = max(s[0] for s in scored)
-        tie = c.hypothesis_tie_fraction * len(points_b)
-        close = [s for s in scored if s[0] >= best_count - tie]
-        _, _, name, h, inl = max(close, key=lambda s: s[1])
-        return name, h, inl
+        rows = np.array([row[i] for i in body.members.ids.tolist()], dtype=np.int64)
+        freed = correct_body(
+            body, k, rows, z, C, prediction, dt, self._noise, self._rng, self.config
+        )
+        self._note_freed(freed, body.id)
 
     def _reset_cov(self, centre_b: np.ndarray) -> np.ndarray:
-        """Inflated covariance after birth or a RANSAC reset, the rotation about the body centre."""
-        c = self.config
-        rot = np.radians(c.reset_pose_std_deg)
-        pose = np.diag(np.square([rot] * 3 + [c.reset_pose_std_m] * 3))
-        twist = np.diag(np.square([c.reset_twist_std_rot] * 3 + [c.reset_twist_std_lin] * 3))
-        cov = np.zeros((12, 12))
-        cov[:6, :6] = body_ekf.centred_covariance(pose, centre_b)
-        cov[6:, 6:] = body_ekf.centred_covariance(twist, centre_b)
-        return cov
+        return reset_covariance(centre_b, self.config)
 
     def _note_freed(self, ids: np.ndarray, body_id: int) -> None:
         frame = -1 if self._frame is None else self._frame + 1
@@ -383,7 +222,7 @@ class RigidBodyLevel:
         for body in self._bodies:
             if body.low_frames >= self.config.retire_after_frames:
                 self._note_freed(body.members.ids, body.id)
-                body.members = _Members()
+                body.members = Members()
                 self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
             else:
                 keep.append(body)
@@ -398,144 +237,11 @@ class RigidBodyLevel:
 
     def _assign_free(self, k: int, ids: np.ndarray) -> None:
         free = ids[~np.isin(ids, self._assigned_ids())]
-        if len(free) == 0 or len(self._history.frames) < self.config.assign_window:
-            return
-        frames, pts, covs = self._history.tracks(free)
-        present = ~np.isnan(pts[..., 0])
-        # consecutive frames up to now in which each feature was seen
-        run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(free)), bool)]), axis=0)
-        owner = self._explaining_body(free, frames, pts, covs, run)
-        for body_id in sorted({int(o) for o in owner if o >= 0}):
-            sel = owner == body_id
-            L = int(run[sel].min())
-            self._join(body_id, free[sel], frames[-L:], pts[-L:, sel])
-
-    def _explaining_body(
-        self,
-        ids: np.ndarray,
-        frames: list[int],
-        pts: np.ndarray,
-        covs: np.ndarray,
-        run: np.ndarray,
-    ) -> np.ndarray:
-        """The body that explains each feature's track, or -1.
-
-        The track chi-square (``_track_ratios``), relative to its gate, must pass, and the
-        second-best body must do ``assign_margin`` times worse.
-
-        Args:
-            ids: feature ids (M,).
-            frames: frame indices (W,) of the tracks.
-            pts, covs: tracks (W, M, 3) and covariances (W, M, 3, 3) in camera0 (NaN: unseen).
-            run: frames (M,) each feature has been seen without a break, up to the last.
-
-        Returns:
-            Owner body id (M,) or -1.
-        """
-        c = self.config
-        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
-        recent = np.array([self._freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
-        bodies = {b.id: b for b in self._bodies}
-        for row, body_id in enumerate(ids_of.tolist()):
-            barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
-            if body_id != STATIC_BODY:
-                barred |= ~self._near_members(bodies[body_id], pts[-1])
-            ratio[row, barred] = np.inf
-        order = np.argsort(ratio, axis=0)
-        cols = np.arange(len(ids))
-        best = ratio[order[0], cols]
-        second = ratio[order[1], cols] if len(ids_of) > 1 else np.full(len(ids), np.inf)
-        # A track that two bodies explain about equally well (both still, or moving alike over the
-        # window) stays free until their motions tell them apart.
-        ok = (best < 1.0) & (second > c.assign_margin * best)
-        return np.where(ok, ids_of[order[0]], -1)
-
-    def _near_members(self, body: _Body, points: np.ndarray) -> np.ndarray:
-        """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-        features (where its pose puts them), or ``link_spacing`` times their spacing."""
-        if len(body.members) == 0:
-            return np.zeros(len(points), bool)
-        where = se3.transform_points(body.est.pose, body.members.points_b)
-        d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
-        return d <= link_distance(body.members.points_b, self.config)
-
-    def _track_ratios(
-        self,
-        ids: np.ndarray,
-        frames: list[int],
-        pts: np.ndarray,
-        covs: np.ndarray,
-        run: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """How well every body (the static one first) explains each feature's recent track.
-
-        Each body is tested over the feature's track since the body's first frame (at most
-        ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
-        that move alike for a few frames.
-
-        Returns:
-            The body ids (B,) and the track chi-square over its gate (B, M): below 1 the body
-            explains the track (inf: track too short to tell).
-        """
-        c = self.config
-        candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
-        candidates += [(b.id, b.first_frame) for b in self._bodies]
-        bodies = {b.id: b for b in self._bodies}
-        ratio = np.full((len(candidates), len(ids)), np.inf)
-        for row, (body_id, first) in enumerate(candidates):
-            since = sum(1 for f in frames if f >= first)
-            L = np.minimum(np.minimum(run, since), c.assign_max_window)
-            for length in np.unique(L[L >= c.assign_window]).tolist():
-                sel = np.flatnonzero(L == length)
-                window = frames[-length:]
-                if body_id == STATIC_BODY:
-                    poses = np.tile(np.eye(4), (length, 1, 1))
-                else:
-                    poses = np.stack([bodies[body_id].pose_at(f) for f in window])
-                chi = track_chi2(
-                    poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m
-                )
-                ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
-        return np.array([body_id for body_id, _ in candidates]), ratio
+        assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
 
     def _review_members(self) -> None:
-        """Free the members of moving bodies whose recent track their body no longer explains, or
-        another body explains ``assign_margin`` times better: features of a neighbouring part
-        that moved alike when the body was born, and leave it only slowly."""
-        if not self._bodies or len(self._history.frames) < self.config.assign_window:
-            return
-        ids = np.concatenate([b.members.ids for b in self._bodies])
-        if len(ids) == 0:
-            return
-        owner = np.concatenate([np.full(len(b.members), b.id) for b in self._bodies])
-        frames, pts, covs = self._history.tracks(ids)
-        present = ~np.isnan(pts[..., 0])
-        run = np.argmin(np.vstack([present[::-1], np.zeros((1, len(ids)), bool)]), axis=0)
-        ids_of, ratio = self._track_ratios(ids, frames, pts, covs, run)
-        own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
-        # Only another moving body can claim a member: a part that has stopped is explained by
-        # the static body as well as by its own, and handing its features to the static body
-        # left the chain's box body with the lid's features alone once the lid began to turn
-        # (the box then joined the environment and the lid was called disconnected).
-        claim = (ids_of[:, None] != owner[None]) & (ids_of[:, None] != STATIC_BODY)
-        other = np.where(claim, ratio, np.inf).min(axis=0)
-        margin = self.config.assign_margin
-        bad = np.isfinite(own) & ((own > 1.0) | ((other < 1.0) & (own > margin * other)))
-        if not bad.any():
-            return
-        for body in self._bodies:
-            leave = np.isin(body.members.ids, ids[bad & (owner == body.id)])
-            if leave.any():
-                self._note_freed(body.members.keep(~leave), body.id)
-
-    def _join(self, body_id: int, ids: np.ndarray, frames: list[int], pts: np.ndarray) -> None:
-        if body_id == STATIC_BODY:
-            self._static.add(ids, pts.mean(axis=0))
-            return
-        body = next(b for b in self._bodies if b.id == body_id)
-        poses = np.stack([body.pose_at(f) for f in frames])
-        q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
-        body.add_members(ids, q.mean(axis=0))
+        for body_id, freed in review_members(self._bodies, self._history, self.config):
+            self._note_freed(freed, body_id)
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
@@ -609,25 +315,25 @@ class RigidBodyLevel:
             returning.est = BodyEstimate(
                 poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
             )
-            returning.members, returning.poses, returning.low_frames = _Members(), poses, 0
+            returning.members, returning.poses, returning.low_frames = Members(), poses, 0
             returning.add_members(ids, points_b)
             self._bodies.append(returning)
             self._bodies.sort(key=lambda b: b.id)
             return
-        body = _Body(
+        body = Body(
             id=self._next_id,
             first_frame=first,
             est=BodyEstimate(
                 poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
             ),
-            members=_Members(),
+            members=Members(),
             poses=poses,
         )
         body.add_members(ids, points_b)
         self._next_id += 1
         self._bodies.append(body)
 
-    def _returning(self, points: np.ndarray, frame: int) -> _Body | None:
+    def _returning(self, points: np.ndarray, frame: int) -> Body | None:
         """The retired body on whose surface, where it was last seen, most of these points (K, 3)
         lie at ``frame`` (camera0), or None."""
         best, best_frac = None, 0.5
@@ -641,7 +347,7 @@ class RigidBodyLevel:
                 best, best_frac = body, frac
         return best
 
-    def _carrier(self, ids: np.ndarray, first_frame: int) -> _Body | None:
+    def _carrier(self, ids: np.ndarray, first_frame: int) -> Body | None:
         """The moving body most of these features belonged to at ``first_frame`` (freed from it
         since), or None."""
         votes: dict[int, int] = {}
@@ -655,7 +361,7 @@ class RigidBodyLevel:
             return None
         return alive[best[1]]
 
-    def _same_motion(self, birth: Birth, body: _Body) -> bool:
+    def _same_motion(self, birth: Birth, body: Body) -> bool:
         """True when an existing body moved like the newborn over its window (at its centroid)."""
         c = self.config
         centre = birth.points_b.mean(axis=0)
@@ -737,7 +443,7 @@ class RigidBodyLevel:
         if dt <= 0:
             dt = _DEFAULT_DT
         T_ck_c0 = np.eye(4) if self.static_camera and not self._cam_known else se3.inverse(
-            self._extrapolated_camera(dt)
+            extrapolated_camera(self._cameras, dt)
         )
         last_ids, _, last_C = self._last
         order = np.argsort(last_ids)
@@ -781,19 +487,9 @@ class RigidBodyLevel:
         return np.asarray(left, np.int64)
 
     def _predicted_pose(
-        self, body: _Body, dt: float, prediction: BodyPrediction | None
+        self, body: Body, dt: float, prediction: BodyPrediction | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        m = body.members
-        centre = m.points_b.mean(axis=0) if len(m) else None
-        if body.winner == "kinematic" and prediction is not None and body.id in prediction.poses:
-            est = body_ekf.predict_to_pose(
-                body.est, prediction.poses[body.id], dt, self._noise, centre_b=centre
-            )
-        elif body.winner == "stop":
-            est = body_ekf.predict_stop(body.est, dt, self._noise, centre)
-        else:
-            est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, centre)
-        return est.pose, est.cov[:6, :6]
+        return predicted_pose(body, dt, prediction, self._noise)
 
     # -----------------------------------------------------------------------------------------
     # introspection (benchmarks, tests)

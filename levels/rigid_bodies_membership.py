@@ -1,0 +1,250 @@
+"""Which body each feature belongs to: the members of a body, and the features that join or
+leave the moving bodies by how well each body's motion explains their recent tracks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from omip_py.config import RigidBodiesConfig
+from omip_py.levels.rigid_bodies_birth import link_distance
+from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.models import se3
+
+if TYPE_CHECKING:
+    from omip_py.levels.rigid_bodies_tracking import Body
+
+__all__ = [
+    "STATIC_BODY",
+    "Members",
+    "assign_free",
+    "explaining_body",
+    "join",
+    "near_members",
+    "review_members",
+    "track_ratios",
+]
+
+STATIC_BODY = 0
+
+FreedFrom = dict[int, tuple[int, int]]
+"""Feature id -> (the body it left, the frame from which it is free)."""
+
+
+@dataclass
+class Members:
+    """The features supporting one body: ids (K,), body-frame coordinates (K, 3), observation
+    counts (K,) and consecutive frames outside the gate (K,)."""
+
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    points_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    nobs: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    misses: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def keep(self, mask: np.ndarray) -> np.ndarray:
+        """Keep the members where mask is True; returns the ids dropped."""
+        dropped = self.ids[~mask]
+        self.ids, self.points_b = self.ids[mask], self.points_b[mask]
+        self.nobs, self.misses = self.nobs[mask], self.misses[mask]
+        return dropped
+
+    def add(self, ids: np.ndarray, points_b: np.ndarray) -> None:
+        """Add members: ids (K,) at body-frame coordinates (K, 3), observed once."""
+        self.ids = np.concatenate([self.ids, np.asarray(ids, np.int64)])
+        self.points_b = np.concatenate([self.points_b, points_b])
+        self.nobs = np.concatenate([self.nobs, np.ones(len(ids), np.int64)])
+        self.misses = np.concatenate([self.misses, np.zeros(len(ids), np.int64)])
+
+    def observe(self, inliers: np.ndarray, points_b: np.ndarray, memory: int) -> None:
+        """Fold the inliers' new body-frame coordinates (K, 3) into the means of their first
+        ``memory`` observations. The mean then stays fixed: a mean that kept adapting would follow
+        a feature that slowly leaves its body, and the body (the camera pose, for the static one)
+        would be dragged along with it."""
+        w = np.where(inliers & (self.nobs < memory), 1.0 / (self.nobs + 1), 0.0)[:, None]
+        self.points_b = self.points_b + w * (points_b - self.points_b)
+        self.nobs = np.where(inliers, self.nobs + 1, self.nobs)
+        self.misses = np.where(inliers, 0, self.misses + 1)
+
+
+def _runs(present: np.ndarray) -> np.ndarray:
+    """Consecutive frames (M,) up to the last in which each feature was seen (present (W, M))."""
+    return np.argmin(np.vstack([present[::-1], np.zeros((1, present.shape[1]), bool)]), axis=0)
+
+
+def assign_free(
+    free: np.ndarray,
+    static: Members,
+    bodies: Sequence[Body],
+    history: FeatureHistory,
+    freed_from: FreedFrom,
+    config: RigidBodiesConfig,
+) -> None:
+    """Free features (ids (M,)) whose recent track a body's motion explains join that body."""
+    if len(free) == 0 or len(history.frames) < config.assign_window:
+        return
+    frames, pts, covs = history.tracks(free)
+    run = _runs(~np.isnan(pts[..., 0]))
+    owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config)
+    for body_id in sorted({int(o) for o in owner if o >= 0}):
+        sel = owner == body_id
+        L = int(run[sel].min())
+        join(body_id, free[sel], frames[-L:], pts[-L:, sel], static, bodies)
+
+
+def explaining_body(
+    bodies: Sequence[Body],
+    ids: np.ndarray,
+    frames: list[int],
+    pts: np.ndarray,
+    covs: np.ndarray,
+    run: np.ndarray,
+    freed_from: FreedFrom,
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """The body that explains each feature's track, or -1.
+
+    The track chi-square (``track_ratios``), relative to its gate, must pass, and the
+    second-best body must do ``assign_margin`` times worse.
+
+    Args:
+        bodies: the moving bodies.
+        ids: feature ids (M,).
+        frames: frame indices (W,) of the tracks.
+        pts, covs: tracks (W, M, 3) and covariances (W, M, 3, 3) in camera0 (NaN: unseen).
+        run: frames (M,) each feature has been seen without a break, up to the last.
+        freed_from: where each freed feature came from, and when.
+        config: the level's settings.
+
+    Returns:
+        Owner body id (M,) or -1.
+    """
+    c = config
+    ids_of, ratio = track_ratios(bodies, ids, frames, pts, covs, run, c)
+    recent = np.array([freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
+    by_id = {b.id: b for b in bodies}
+    for row, body_id in enumerate(ids_of.tolist()):
+        barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
+        if body_id != STATIC_BODY:
+            barred |= ~near_members(by_id[body_id], pts[-1], c)
+        ratio[row, barred] = np.inf
+    order = np.argsort(ratio, axis=0)
+    cols = np.arange(len(ids))
+    best = ratio[order[0], cols]
+    second = ratio[order[1], cols] if len(ids_of) > 1 else np.full(len(ids), np.inf)
+    # A track that two bodies explain about equally well (both still, or moving alike over the
+    # window) stays free until their motions tell them apart.
+    ok = (best < 1.0) & (second > c.assign_margin * best)
+    return np.where(ok, ids_of[order[0]], -1)
+
+
+def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
+    """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
+    features (where its pose puts them), or ``link_spacing`` times their spacing."""
+    if len(body.members) == 0:
+        return np.zeros(len(points), bool)
+    where = se3.transform_points(body.est.pose, body.members.points_b)
+    d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
+    return d <= link_distance(body.members.points_b, config)
+
+
+def track_ratios(
+    bodies: Sequence[Body],
+    ids: np.ndarray,
+    frames: list[int],
+    pts: np.ndarray,
+    covs: np.ndarray,
+    run: np.ndarray,
+    config: RigidBodiesConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """How well every body (the static one first) explains each feature's recent track.
+
+    Each body is tested over the feature's track since the body's first frame (at most
+    ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
+    that move alike for a few frames.
+
+    Returns:
+        The body ids (B,) and the track chi-square over its gate (B, M): below 1 the body
+        explains the track (inf: track too short to tell).
+    """
+    c = config
+    candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
+    candidates += [(b.id, b.first_frame) for b in bodies]
+    by_id = {b.id: b for b in bodies}
+    ratio = np.full((len(candidates), len(ids)), np.inf)
+    for row, (body_id, first) in enumerate(candidates):
+        since = sum(1 for f in frames if f >= first)
+        L = np.minimum(np.minimum(run, since), c.assign_max_window)
+        for length in np.unique(L[L >= c.assign_window]).tolist():
+            sel = np.flatnonzero(L == length)
+            window = frames[-length:]
+            if body_id == STATIC_BODY:
+                poses = np.tile(np.eye(4), (length, 1, 1))
+            else:
+                poses = np.stack([by_id[body_id].pose_at(f) for f in window])
+            chi = track_chi2(poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m)
+            ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
+    return np.array([body_id for body_id, _ in candidates]), ratio
+
+
+def review_members(
+    bodies: Sequence[Body], history: FeatureHistory, config: RigidBodiesConfig
+) -> list[tuple[int, np.ndarray]]:
+    """Free the members of moving bodies whose recent track their body no longer explains, or
+    another body explains ``assign_margin`` times better: features of a neighbouring part
+    that moved alike when the body was born, and leave it only slowly.
+
+    Returns:
+        (body id, the ids freed from it) for every body that lost members.
+    """
+    if not bodies or len(history.frames) < config.assign_window:
+        return []
+    ids = np.concatenate([b.members.ids for b in bodies])
+    if len(ids) == 0:
+        return []
+    owner = np.concatenate([np.full(len(b.members), b.id) for b in bodies])
+    frames, pts, covs = history.tracks(ids)
+    run = _runs(~np.isnan(pts[..., 0]))
+    ids_of, ratio = track_ratios(bodies, ids, frames, pts, covs, run, config)
+    own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
+    # Only another moving body can claim a member: a part that has stopped is explained by
+    # the static body as well as by its own, and handing its features to the static body
+    # left the chain's box body with the lid's features alone once the lid began to turn
+    # (the box then joined the environment and the lid was called disconnected).
+    claim = (ids_of[:, None] != owner[None]) & (ids_of[:, None] != STATIC_BODY)
+    other = np.where(claim, ratio, np.inf).min(axis=0)
+    margin = config.assign_margin
+    bad = np.isfinite(own) & ((own > 1.0) | ((other < 1.0) & (own > margin * other)))
+    if not bad.any():
+        return []
+    freed = []
+    for body in bodies:
+        leave = np.isin(body.members.ids, ids[bad & (owner == body.id)])
+        if leave.any():
+            freed.append((body.id, body.members.keep(~leave)))
+    return freed
+
+
+def join(
+    body_id: int,
+    ids: np.ndarray,
+    frames: list[int],
+    pts: np.ndarray,
+    static: Members,
+    bodies: Sequence[Body],
+) -> None:
+    """Features ids (M,) join a body, at the mean of their track (L, M, 3) over ``frames`` (L,)
+    mapped into the body frame."""
+    if body_id == STATIC_BODY:
+        static.add(ids, pts.mean(axis=0))
+        return
+    body = next(b for b in bodies if b.id == body_id)
+    poses = np.stack([body.pose_at(f) for f in frames])
+    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
+    body.add_members(ids, q.mean(axis=0))

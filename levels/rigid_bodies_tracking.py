@@ -1,0 +1,204 @@
+"""Tracking one moving body: its three motion hypotheses, the EKF update, the RANSAC fallback,
+and the pose it predicts for the next frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from omip_py.config import RigidBodiesConfig
+from omip_py.estimator import BodyPrediction
+from omip_py.levels.rigid_bodies_membership import Members
+from omip_py.models import body_ekf, se3
+from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+from omip_py.models.rigid_fit import ransac_rigid
+
+__all__ = [
+    "Body",
+    "correct_body",
+    "predicted_pose",
+    "reset_covariance",
+    "select_hypothesis",
+]
+
+SURFACE_POINTS = 400
+"""Body-frame points kept per body to recognise it when it comes back."""
+
+
+@dataclass
+class Body:
+    """One moving body: its filter, its members and its pose per held frame."""
+
+    id: int
+    first_frame: int
+    est: BodyEstimate
+    members: Members
+    poses: dict[int, np.ndarray]
+    winner: str = "constant_velocity"
+    low_frames: int = 0
+    fallbacks: int = 0
+    seen: tuple[int, np.ndarray] | None = None
+    """The last frame at which features supported the body, and its pose then."""
+    surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Body-frame coordinates of features it has held (the latest ``SURFACE_POINTS``): where to
+    recognise the part when it comes back after its retirement."""
+
+    def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
+        """Add members: ids (K,) at body-frame coordinates (K, 3)."""
+        self.members.add(ids, points_b)
+        self.surface = np.concatenate([self.surface, points_b])[-SURFACE_POINTS:]
+
+    def seen_pose_at(self, frame: int) -> np.ndarray:
+        """The pose at a frame, held at the last one seen after it (no coasting)."""
+        if self.seen is not None and frame >= self.seen[0]:
+            return self.seen[1]
+        return self.pose_at(frame)
+
+    def pose_at(self, frame: int) -> np.ndarray:
+        """The pose T_c0_b (4, 4) at a frame: the identity before the body's first frame, the
+        current estimate where no pose is held."""
+        if frame < self.first_frame:
+            return np.eye(4)
+        return self.poses.get(frame, self.est.pose)
+
+
+def correct_body(
+    body: Body,
+    k: int,
+    rows: np.ndarray,
+    z: np.ndarray,
+    C: np.ndarray,
+    prediction: BodyPrediction | None,
+    dt: float,
+    noise: MotionNoise,
+    rng: np.random.Generator,
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """Correct one body with frame k's features.
+
+    Args:
+        body: the body, corrected in place.
+        k: frame index.
+        rows: the rows (K,) of the body's members in ``z`` and ``C``.
+        z, C: the frame's features (N, 3) and covariances (N, 3, 3) in camera0.
+        prediction: level 3's kinematic prediction of the body poses at this frame, or None.
+        dt: time since the last frame (s).
+        noise: the motion and measurement noise.
+        rng: seeded generator (RANSAC).
+        config: the level's settings.
+
+    Returns:
+        The ids of the members that left the body (outside the gate too long).
+    """
+    c, m = config, body.members
+    if len(m) == 0:
+        body.est = body_ekf.predict_constant_velocity(body.est, dt, noise, None)
+        body.poses[k] = body.est.pose
+        body.low_frames += 1
+        return np.zeros(0, np.int64)
+    zb, Cb = z[rows], C[rows]
+    name, pred, inl = select_hypothesis(body, m.points_b, zb, Cb, prediction, dt, noise, c)
+    est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], noise)
+    r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, noise)
+    inl = d2 < c.gate_chi2
+    error = float(np.median(np.linalg.norm(r, axis=1)))
+    if (inl.sum() < c.min_features or error > c.ransac_error_m) and c.use_ransac_fallback:
+        fit = ransac_rigid(m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, rng)
+        if fit.n_inliers >= c.min_features:
+            centre = m.points_b.mean(axis=0)
+            est = BodyEstimate(fit.T, body.est.twist.copy(), reset_covariance(centre, c))
+            inl = fit.inliers
+            body.fallbacks += 1
+    body.est, body.winner = est, name
+    body.poses[k] = est.pose
+    body.seen = (k, est.pose)
+    for f in [f for f in body.poses if f < k - c.history_frames]:
+        del body.poses[f]
+    m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
+    freed = m.keep(m.misses <= c.max_feature_misses)
+    body.low_frames = 0 if len(m) >= c.min_features else body.low_frames + 1
+    return freed
+
+
+def select_hypothesis(
+    body: Body,
+    points_b: np.ndarray,
+    z: np.ndarray,
+    C: np.ndarray,
+    prediction: BodyPrediction | None,
+    dt: float,
+    noise: MotionNoise,
+    config: RigidBodiesConfig,
+) -> tuple[str, BodyEstimate, np.ndarray]:
+    """The motion hypothesis the features support best: inlier count, then likelihood.
+
+    Every hypothesis's support is counted with the constant-velocity innovation covariance: a
+    hypothesis that widens the body's uncertainty (the stop gives up the velocity) would
+    otherwise win by the features its wider gate lets in -- a neighbouring part's, moving
+    almost alike -- while it predicts the body's own features worse.
+
+    Returns:
+        The hypothesis's name, its predicted estimate and its inlier mask (K,).
+    """
+    c = config
+    centre = points_b.mean(axis=0)
+    hyps = {
+        "constant_velocity": body_ekf.predict_constant_velocity(body.est, dt, noise, centre),
+        "stop": body_ekf.predict_stop(body.est, dt, noise, centre),
+    }
+    if prediction is not None and body.id in prediction.poses:
+        hyps["kinematic"] = body_ekf.predict_to_pose(
+            body.est,
+            prediction.poses[body.id],
+            dt,
+            noise,
+            prediction.covariances.get(body.id),
+            centre,
+        )
+    scored = []
+    S_ref = None
+    for name, h in hyps.items():
+        r, d2, S = body_ekf.innovations(h, points_b, z, C, noise)
+        if S_ref is None:
+            S_ref = S
+        d2_ref = np.einsum("ni,ni->n", r, np.linalg.solve(S_ref, r[..., None])[..., 0])
+        inl = d2_ref < c.gate_chi2
+        loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + np.linalg.slogdet(S)[1].sum())
+        scored.append((int(inl.sum()), loglik, name, h, inl))
+    best_count = max(s[0] for s in scored)
+    tie = c.hypothesis_tie_fraction * len(points_b)
+    close = [s for s in scored if s[0] >= best_count - tie]
+    _, _, name, h, inl = max(close, key=lambda s: s[1])
+    return name, h, inl
+
+
+def reset_covariance(centre_b: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
+    """Inflated covariance (12, 12) after birth or a RANSAC reset, the rotation about the body
+    centre ``centre_b`` (3,)."""
+    c = config
+    rot = np.radians(c.reset_pose_std_deg)
+    pose = np.diag(np.square([rot] * 3 + [c.reset_pose_std_m] * 3))
+    twist = np.diag(np.square([c.reset_twist_std_rot] * 3 + [c.reset_twist_std_lin] * 3))
+    cov = np.zeros((12, 12))
+    cov[:6, :6] = body_ekf.centred_covariance(pose, centre_b)
+    cov[6:, 6:] = body_ekf.centred_covariance(twist, centre_b)
+    return cov
+
+
+def predicted_pose(
+    body: Body, dt: float, prediction: BodyPrediction | None, noise: MotionNoise
+) -> tuple[np.ndarray, np.ndarray]:
+    """The body's pose (4, 4) and pose covariance (6, 6) ``dt`` ahead, by its winning hypothesis
+    (the kinematic one only where level 3 predicts the body)."""
+    m = body.members
+    centre = m.points_b.mean(axis=0) if len(m) else None
+    if body.winner == "kinematic" and prediction is not None and body.id in prediction.poses:
+        est = body_ekf.predict_to_pose(
+            body.est, prediction.poses[body.id], dt, noise, centre_b=centre
+        )
+    elif body.winner == "stop":
+        est = body_ekf.predict_stop(body.est, dt, noise, centre)
+    else:
+        est = body_ekf.predict_constant_velocity(body.est, dt, noise, centre)
+    return est.pose, est.cov[:6, :6]
