@@ -12,7 +12,12 @@ from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_birth import link_distance
-from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.levels.rigid_bodies_tracks import (
+    FeatureHistory,
+    assign_gate,
+    information,
+    window_chi2,
+)
 from omip_py.models import se3
 
 if TYPE_CHECKING:
@@ -178,18 +183,24 @@ def track_ratios(
     candidates += [(b.id, b.first_frame) for b in bodies]
     by_id = {b.id: b for b in bodies}
     ratio = np.full((len(candidates), len(ids)), np.inf)
+    info: np.ndarray | None = None
     for row, (body_id, first) in enumerate(candidates):
         since = sum(1 for f in frames if f >= first)
         L = np.minimum(np.minimum(run, since), c.assign_max_window)
-        for length in np.unique(L[L >= c.assign_window]).tolist():
-            sel = np.flatnonzero(L == length)
-            window = frames[-length:]
-            if body_id == STATIC_BODY:
-                poses = np.tile(np.eye(4), (length, 1, 1))
-            else:
-                poses = np.stack([by_id[body_id].pose_at(f) for f in window])
-            chi = track_chi2(poses, pts[-length:, sel], covs[-length:, sel], c.feature_model_std_m)
-            ratio[row, sel] = chi / assign_gate(length, c.assign_confidence)
+        sel = np.flatnonzero(L >= c.assign_window)
+        if sel.size == 0:
+            continue
+        if info is None:
+            info = information(covs, c.feature_model_std_m)
+        longest = int(L[sel].max())
+        window = frames[-longest:]
+        if body_id == STATIC_BODY:
+            poses = np.tile(np.eye(4), (longest, 1, 1))
+        else:
+            poses = np.stack([by_id[body_id].pose_at(f) for f in window])
+        chi = window_chi2(poses, pts[-longest:, sel], info[-longest:, sel], L[sel])
+        gates = {n: assign_gate(n, c.assign_confidence) for n in np.unique(L[sel]).tolist()}
+        ratio[row, sel] = chi / np.array([gates[n] for n in L[sel].tolist()])
     return np.array([body_id for body_id, _ in candidates]), ratio
 
 

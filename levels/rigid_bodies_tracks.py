@@ -3,29 +3,80 @@
 from __future__ import annotations
 
 import functools
-from collections import deque
 
 import numpy as np
 from scipy.stats import chi2
 
-__all__ = ["FeatureHistory", "track_chi2", "assign_gate"]
+__all__ = ["FeatureHistory", "assign_gate", "information", "track_chi2", "window_chi2"]
 
 
 class FeatureHistory:
-    """The last ``length`` frames of feature positions and covariances in camera0."""
+    """The last ``length`` frames of feature positions and covariances in camera0.
+
+    Held in fixed-capacity slots: a ring of ``length`` frames by one slot per feature seen within
+    them, so that a frame is written and a set of tracks gathered without re-indexing; a slot is
+    reused once its feature has left every held frame, which keeps the memory bounded by the
+    features alive within the window.
+    """
 
     def __init__(self, length: int) -> None:
-        self._frames: deque[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=length)
+        self._length = max(1, int(length))
+        self._count = 0
+        self._frame_of = np.full(self._length, -1, np.int64)
+        self._pts = np.full((self._length, 0, 3), np.nan)
+        self._covs = np.zeros((self._length, 0, 3, 3))
+        self._slot_id = np.zeros(0, np.int64)
+        self._written = np.zeros(0, np.int64)
+        self._slot_of: dict[int, int] = {}
+
+    @property
+    def capacity(self) -> int:
+        """Slots allocated (it grows only with the features alive within the window)."""
+        return int(self._slot_id.size)
 
     def add(self, frame: int, ids: np.ndarray, points: np.ndarray, covs: np.ndarray) -> None:
         """Record a frame: ids (N,), positions (N, 3) and covariances (N, 3, 3) in camera0."""
-        order = np.argsort(ids)
-        self._frames.append((frame, ids[order], points[order], covs[order]))
+        ids = np.asarray(ids, np.int64)
+        row = self._count % self._length
+        # slots whose feature is in no frame that stays held
+        stale = np.flatnonzero((self._written <= self._count - self._length) & (self._slot_id >= 0))
+        for slot in stale.tolist():
+            del self._slot_of[int(self._slot_id[slot])]
+        self._slot_id[stale] = -1
+        new = [int(i) for i in ids.tolist() if int(i) not in self._slot_of]
+        free = np.flatnonzero(self._slot_id < 0)
+        if len(new) > free.size:
+            self._grow(len(new) - free.size)
+            free = np.flatnonzero(self._slot_id < 0)
+        for i, slot in zip(new, free.tolist(), strict=False):
+            self._slot_of[i] = slot
+            self._slot_id[slot] = i
+        slots = np.array([self._slot_of[int(i)] for i in ids.tolist()], np.int64)
+        self._pts[row] = np.nan
+        self._covs[row] = np.eye(3)
+        self._pts[row, slots] = points
+        self._covs[row, slots] = covs
+        self._written[slots] = self._count
+        self._frame_of[row] = frame
+        self._count += 1
+
+    def _grow(self, at_least: int) -> None:
+        extra = max(at_least, self.capacity, 64)
+        self._pts = np.concatenate([self._pts, np.full((self._length, extra, 3), np.nan)], 1)
+        eye = np.broadcast_to(np.eye(3), (self._length, extra, 3, 3))
+        self._covs = np.concatenate([self._covs, eye], axis=1)
+        self._slot_id = np.concatenate([self._slot_id, np.full(extra, -1, np.int64)])
+        self._written = np.concatenate([self._written, np.full(extra, -(2**62), np.int64)])
+
+    def _rows(self) -> np.ndarray:
+        """Ring rows of the held frames, oldest first."""
+        held = np.arange(max(0, self._count - self._length), self._count)
+        return held % self._length
 
     @property
     def frames(self) -> list[int]:
         """Frame indices held, oldest first."""
-        return [f[0] for f in self._frames]
+        return [int(f) for f in self._frame_of[self._rows()].tolist()]
 
     def tracks(
         self, ids: np.ndarray, frames: list[int] | None = None
@@ -41,17 +92,19 @@ class FeatureHistory:
             covariances (W, M, 3, 3).
         """
         ids = np.asarray(ids, dtype=np.int64)
-        sel = [f for f in self._frames if frames is None or f[0] in frames]
-        pts = np.full((len(sel), len(ids), 3), np.nan)
-        covs = np.tile(np.eye(3), (len(sel), len(ids), 1, 1))
-        for w, (_, fid, fp, fc) in enumerate(sel):
-            if len(fid) == 0:
-                continue
-            j = np.clip(np.searchsorted(fid, ids), 0, len(fid) - 1)
-            hit = fid[j] == ids
-            pts[w, hit] = fp[j[hit]]
-            covs[w, hit] = fc[j[hit]]
-        return [f[0] for f in sel], pts, covs
+        rows = self._rows()
+        if frames is not None:
+            wanted = set(frames)
+            rows = rows[[int(f) in wanted for f in self._frame_of[rows].tolist()]]
+        slots = np.array([self._slot_of.get(int(i), -1) for i in ids.tolist()], np.int64)
+        known = slots >= 0
+        pts = np.full((rows.size, ids.size, 3), np.nan)
+        covs = np.tile(np.eye(3), (rows.size, ids.size, 1, 1))
+        if known.any() and rows.size:
+            grid = np.ix_(rows, slots[known])
+            pts[:, known] = self._pts[grid]
+            covs[:, known] = self._covs[grid]
+        return [int(f) for f in self._frame_of[rows].tolist()], pts, covs
 
 
 @functools.lru_cache(maxsize=256)
@@ -86,3 +139,75 @@ def track_chi2(
     e = points - pred
     S = covs + np.eye(3) * model_std_m**2
     return np.einsum("wmi,wmi->m", e, np.linalg.solve(S, e[..., None])[..., 0])
+
+
+def information(covs: np.ndarray, model_std_m: float) -> np.ndarray:
+    """Information matrices (..., 3, 3) of positions with covariances ``covs`` (..., 3, 3) and a
+    model error ``model_std_m`` added to each: the inverses that ``window_chi2`` weighs with.
+
+    The 3 x 3 inverse in closed form (cofactors over the determinant): a stack of thousands of
+    them costs a fraction of a millisecond, where a LAPACK call per matrix costs tens.
+    """
+    S = np.asarray(covs, float) + np.eye(3) * model_std_m**2
+    a, b, c = S[..., 0, 0], S[..., 0, 1], S[..., 0, 2]
+    d, e, f = S[..., 1, 0], S[..., 1, 1], S[..., 1, 2]
+    g, h, i = S[..., 2, 0], S[..., 2, 1], S[..., 2, 2]
+    cof = np.stack(
+        [
+            np.stack([e * i - f * h, c * h - b * i, b * f - c * e], -1),
+            np.stack([f * g - d * i, a * i - c * g, c * d - a * f], -1),
+            np.stack([d * h - e * g, b * g - a * h, a * e - b * d], -1),
+        ],
+        -2,
+    )
+    det = a * cof[..., 0, 0] + b * cof[..., 1, 0] + c * cof[..., 2, 0]
+    return cof / det[..., None, None]
+
+
+def window_chi2(
+    poses: np.ndarray, points: np.ndarray, info: np.ndarray, lengths: np.ndarray
+) -> np.ndarray:
+    """``track_chi2`` of every track over its own window, the last ``lengths[m]`` frames, in one
+    pass.
+
+    With q_w the track mapped into the body frame and A_w = R_w^T S_w^-1 R_w, the chi-square of a
+    window is sum (q_w - mean q)^T A_w (q_w - mean q); its three sums (of A_w, A_w q_w and
+    q_w^T A_w q_w) and the sum of q_w are suffix sums over the frames, so every window length
+    costs one gather. The body coordinates are taken relative to the last frame's, which keeps
+    the expanded sum free of cancellation.
+
+    Args:
+        poses: the body's T_c0_b (W, 4, 4) over the longest window.
+        points: tracks (W, M, 3) in camera0, no NaN within each track's window.
+        info: their information matrices (W, M, 3, 3) (``information``).
+        lengths: window (M,) of each track, 1 <= lengths <= W.
+
+    Returns:
+        chi-square (M,) with 3(L-1) degrees of freedom for a feature of that body.
+    """
+    R = poses[:, :3, :3]
+    t = poses[:, :3, 3]
+    W, M = points.shape[:2]
+    q = np.matmul(points - t[:, None, :], R)  # R^T (p - t), row vectors
+    q = q - q[-1]
+    # A_w = R_w^T S_w^-1 R_w for every track at once: two batched (W) products, R shared by the
+    # tracks of a frame
+    B = np.matmul(info.reshape(W, M * 3, 3), R).reshape(W, M, 3, 3)
+    B = np.swapaxes(B, 1, 2).reshape(W, 3, M * 3)
+    A = np.swapaxes(np.matmul(np.swapaxes(R, 1, 2), B).reshape(W, 3, M, 3), 1, 2)
+    Aq = np.einsum("wmij,wmj->wmi", A, q)
+    qAq = np.einsum("wmi,wmi->wm", q, Aq)
+    last = np.asarray(lengths, np.int64) - 1
+    cols = np.arange(points.shape[1])
+
+    def suffix(x: np.ndarray) -> np.ndarray:
+        return np.cumsum(x[::-1], axis=0)[last, cols]
+
+    n = np.asarray(lengths, float)
+    q_mean = suffix(q) / n[:, None]
+    sum_A, sum_Aq, sum_qAq = suffix(A), suffix(Aq), suffix(qAq)
+    return (
+        sum_qAq
+        - 2.0 * np.einsum("mi,mi->m", q_mean, sum_Aq)
+        + np.einsum("mi,mij,mj->m", q_mean, sum_A, q_mean)
+    )
