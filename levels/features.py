@@ -154,7 +154,8 @@ class FeatureTracker:
         # Where motion shows, the extra features are wanted, however dense; and coverage comes
         # first: no feature is culled from a cell holding no more than its quota.
         dense_keep |= _at(attention, pixels) > 0
-        dense_keep |= self._within_quota(mask, pixels)
+        area = self._grid(mask.shape).cell_area(mask)
+        dense_keep |= self._within_quota(mask, area, pixels)
         ids, pixels, points, ages, off, evidence = (
             ids[dense_keep],
             pixels[dense_keep],
@@ -165,7 +166,7 @@ class FeatureTracker:
         )
 
         new_pixels, new_points = self._detect(
-            grey, frame.depth, mask, attention, intr, pixels, points
+            grey, frame.depth, mask, area, attention, intr, pixels, points
         )
         new_ids = np.arange(self._next_id, self._next_id + new_pixels.shape[0], dtype=np.int64)
         self._next_id += new_ids.size
@@ -366,10 +367,10 @@ class FeatureTracker:
         c = self.config
         return Grid(shape[0], shape[1], c.grid_rows, c.grid_columns)
 
-    def _within_quota(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-        """Mask (N,) of the features whose cell holds at most its quota (rounded up)."""
+    def _within_quota(self, mask: np.ndarray, area: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Mask (N,) of the features whose cell holds at most its quota (rounded up); ``area``
+        (n_cells,) is the trackable area of each cell."""
         grid = self._grid(mask.shape)
-        area = grid.cell_area(mask)
         quota = np.ceil(self.config.max_features * area / max(float(area.sum()), 1.0))
         cells = cell_of(grid, pixels)
         held = np.bincount(cells, minlength=grid.n_cells)
@@ -408,6 +409,7 @@ class FeatureTracker:
         grey: np.ndarray,
         depth: np.ndarray,
         mask: np.ndarray,
+        area: np.ndarray,
         attention: np.ndarray,
         intrinsics: CameraIntrinsics,
         pixels: np.ndarray,
@@ -416,7 +418,8 @@ class FeatureTracker:
         """New features: every cell topped up to its quota, where motion shows above the budget.
 
         The attended pixels of a cell (``attention``) count as a cell of their own whose quota is
-        ``attention_factor`` times their share of the budget.
+        ``attention_factor`` times their share of the budget. ``area`` (n_cells,) is the
+        trackable area of each cell (of ``mask``).
 
         Returns:
             pixels (M, 2) and 3D points (M, 3) of the new features.
@@ -425,7 +428,6 @@ class FeatureTracker:
         grid = self._grid(mask.shape)
         n = grid.n_cells
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
-        area = grid.cell_area(mask)
         if area.sum() <= 0:
             return empty
         att_area = grid.cell_area(attention)

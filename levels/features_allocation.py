@@ -81,16 +81,24 @@ class Grid:
         return self.rows * self.columns
 
     def cell_area(self, mask: np.ndarray) -> np.ndarray:
-        """Pixels (n_cells,) of ``mask`` (H, W, non-zero = counted) in each cell."""
-        return self._cell_reduce((mask > 0).astype(np.float32), np.add)
+        """Pixels (n_cells,) float32 of ``mask`` (H, W, non-zero = counted) in each cell (from
+        the integral image: four look-ups a cell)."""
+        ii = cv2.integral((mask > 0).view(np.uint8))
+        S = ii[np.ix_(self._edges(self.height, self.rows), self._edges(self.width, self.columns))]
+        area = S[1:, 1:] - S[:-1, 1:] - S[1:, :-1] + S[:-1, :-1]
+        return area.reshape(-1).astype(np.float32)
+
+    @staticmethod
+    def _edges(size: int, cells: int) -> np.ndarray:
+        return np.linspace(0, size, cells + 1).astype(np.int64)
 
     def cell_max(self, values: np.ndarray) -> np.ndarray:
         """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell."""
         return self._cell_reduce(values, np.maximum)
 
     def _cell_reduce(self, values: np.ndarray, op: np.ufunc) -> np.ndarray:
-        rows = np.linspace(0, self.height, self.rows + 1).astype(np.int64)
-        cols = np.linspace(0, self.width, self.columns + 1).astype(np.int64)
+        rows = self._edges(self.height, self.rows)
+        cols = self._edges(self.width, self.columns)
         by_row = op.reduceat(values, rows[:-1], axis=0)
         return op.reduceat(by_row, cols[:-1], axis=1).reshape(-1)
 
