@@ -51,8 +51,17 @@ def log(T: np.ndarray) -> np.ndarray:
 
 
 def adjoint(T: np.ndarray) -> np.ndarray:
-    """Adjoint (6, 6) of a 4x4 pose, for ``[omega; v]`` twists: ``T Exp(x) T^-1 = Exp(Ad x)``."""
-    return gtsam.Pose3(_orthonormal(T)).AdjointMap()
+    """Adjoint (6, 6) of a 4x4 pose, for ``[omega; v]`` twists: ``T Exp(x) T^-1 = Exp(Ad x)``.
+
+    In closed form, ``[[R, 0], [hat(t) R, R]]`` (gtsam's ``AdjointMap``), the rotation
+    re-orthonormalised first."""
+    T = _orthonormal(T)
+    R = T[:3, :3]
+    out = np.zeros((6, 6))
+    out[:3, :3] = R
+    out[3:, 3:] = R
+    out[3:, :3] = hat3(T[:3, 3]) @ R
+    return out
 
 
 def inverse(T: np.ndarray) -> np.ndarray:
@@ -117,10 +126,22 @@ def relative_pose_covariance(
     return cov_c + Ad @ cov_p @ Ad.T
 
 
+_ORTHONORMAL_TOL = 1e-12
+"""Largest deviation of R^T R from the identity taken as orthonormal."""
+
+
 def _orthonormal(T: np.ndarray) -> np.ndarray:
     """Re-orthonormalise the rotation of a pose so gtsam accepts it (guards round-off drift)."""
     T = np.asarray(T, dtype=float)
-    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = T[:3, :3]
+    # most poses are orthonormal to round-off already: the SVD only where they have drifted
+    drift = R.T @ R
+    drift[0, 0] -= 1.0
+    drift[1, 1] -= 1.0
+    drift[2, 2] -= 1.0
+    if np.abs(drift).max() < _ORTHONORMAL_TOL and np.linalg.det(R) > 0:
+        return T
+    U, _, Vt = np.linalg.svd(R)
     R = U @ Vt
     if np.linalg.det(R) < 0:
         U[:, -1] *= -1
