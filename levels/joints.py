@@ -66,6 +66,9 @@ __all__ = [
 ]
 
 _ARC_REFIT_EVERY = 5
+_REFERENCE_FRAMES = 300
+"""Frames of body poses kept besides those at a body's first frame: a body is born with a first
+frame within level 2's feature history (30 frames by default), far inside this."""
 _N_PARAMS = {"rigid": 0, "prismatic": 2, "revolute": 4, "disconnected": 0}
 
 
@@ -133,6 +136,7 @@ class JointLevel:
         self._lambda = 1.0 - 1.0 / max(self.config.memory_frames, 1.0)
         self._pairs: dict[tuple[int, int], _Pair] = {}
         self._pose_history: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self._first_frames: set[int] = set()
         self._bodies: dict[int, BodyState] = {}
         self._stamp = 0.0
         self._frame = -1
@@ -160,6 +164,7 @@ class JointLevel:
                 np.asarray(b.pose, dtype=float),
                 np.asarray(b.pose_cov, dtype=float),
             )
+        self._forget_poses(bodies)
         ids = sorted(self._bodies)
         for i, p in enumerate(ids):
             for c in ids[i + 1 :]:
@@ -173,6 +178,17 @@ class JointLevel:
         self._online = JointSet(bodies.frame_index, bodies.stamp, joints, self._tree)
         self._refined = {}
         return self._online
+
+    def _forget_poses(self, bodies: BodySet) -> None:
+        """Drop the body poses no pair can take as its reference any more: a reference is at the
+        first frame of one of the pair's bodies, and a body is born with a first frame at most
+        ``_REFERENCE_FRAMES`` back; the poses at every first frame seen are kept."""
+        self._first_frames.update(b.first_frame for b in bodies.bodies)
+        oldest = bodies.frame_index - _REFERENCE_FRAMES
+        for poses in self._pose_history.values():
+            stale = [f for f in poses if f < oldest and f not in self._first_frames]
+            for f in stale:
+                del poses[f]
 
     def _reference(self, body: BodyState, frame: int) -> tuple[np.ndarray, np.ndarray, bool]:
         """A body's pose, covariance and whether it was measured, at a frame.
@@ -238,6 +254,8 @@ class JointLevel:
         pair.history.append(m)
         pair.poses.append(T_p_c)
         pair.pose_covs.append(cov_pc)
+        if len(pair.history) > max(self.config.max_history, 4):
+            _thin(pair)
         lam = self._lambda
         lls: dict[str, float] = {}
         born: list[tuple[str, bool]] = []
@@ -578,6 +596,23 @@ class JointLevel:
             point_std_m=float(res.point_std) if js.type == "revolute" else js.point_std_m,
             in_tree=js.in_tree,
         )
+
+
+def _thin(pair: _Pair) -> None:
+    """Keep every other measurement of the older half of a pair's history (its poses alike):
+    the recent motion stays whole, the early motion stays represented."""
+    n = len(pair.history)
+    half = n // 2
+    keep = list(range(0, half, 2)) + list(range(half, n))
+    pair.history = [pair.history[i] for i in keep]
+    pair.poses = [pair.poses[i] for i in keep]
+    pair.pose_covs = [pair.pose_covs[i] for i in keep]
+    pair.arc = None
+    # each filter's outlier flags end with the latest measurement, as the history does
+    for f in pair.filters.values():
+        flags = f.rejected[-n:]
+        lead = n - len(flags)
+        f.rejected = [flags[i - lead] for i in keep if i >= lead]
 
 
 def _position_cov(pair: _Pair) -> np.ndarray:

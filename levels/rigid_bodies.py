@@ -168,6 +168,10 @@ class RigidBodyLevel:
         self._static.keep(np.isin(self._static.ids, ids))
         for body in self._bodies:
             body.members.keep(np.isin(body.members.ids, ids))
+        # ids are never reused: a lost feature's record is of no use any more
+        if len(self._freed_from) > len(ids):
+            alive = set(ids.tolist())
+            self._freed_from = {i: v for i, v in self._freed_from.items() if i in alive}
 
     def _camera_pose(
         self, features: FeatureSet, row: dict[int, int], T_c0_ck: np.ndarray | None, dt: float

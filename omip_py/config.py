@@ -536,6 +536,10 @@ class JointsConfig:
 
     refine: bool = True
     """Batch-refine every non-rigid tree joint with gtsam at the end of a run."""
+    max_history: int = 3000
+    """Most relative-pose measurements a pair keeps for its fits and the batch refinement
+    (100 s at 30 frames/s); beyond it the older half is thinned to every other measurement, so
+    a long stream runs in bounded memory and the whole motion stays represented."""
     rot_floor_deg: float = 1.0
     """Rotation std (deg) added to every relative-pose covariance: a pose fitted to many features
     has a sub-millimetre covariance that would make every innovation look like an outlier."""
