@@ -454,21 +454,25 @@ class AvpedSegmenter:
         _, new_pos, old_pos = np.intersect1d(ids, self._ids, assume_unique=True,
                                              return_indices=True)
         n = ids.size
-        A = np.zeros((n, n))
-        inh = np.zeros((n, n))
-        avg = np.zeros((n, n))
-        ref = np.zeros((n, n))
         age = np.zeros(n, dtype=np.int64)
         labels = np.full(n, -1, dtype=np.int64)
-        kept = np.ix_(new_pos, new_pos)
-        src = np.ix_(old_pos, old_pos)
-        A[kept] = self._A[src]
-        inh[kept] = self._inh[src]
-        avg[kept] = self._avg[src]
-        ref[kept] = self._ref[src]
         age[new_pos] = self._age[old_pos]
         labels[new_pos] = self._labels[old_pos]
         fresh = np.setdiff1d(np.arange(n), new_pos, assume_unique=True)
+        # Each new row and column from its old one (fresh ones from the first, then cleared):
+        # two ``take``s a matrix, far cheaper than an open-mesh gather and scatter.
+        src = np.zeros(n, dtype=np.int64)
+        src[new_pos] = old_pos
+
+        def moved(M: np.ndarray) -> np.ndarray:
+            if M.shape[0] == 0:
+                return np.zeros((n, n))
+            out = M.take(src, axis=0).take(src, axis=1)
+            out[fresh, :] = 0.0
+            out[:, fresh] = 0.0
+            return out
+
+        A, inh, avg, ref = moved(self._A), moved(self._inh), moved(self._avg), moved(self._ref)
         if fresh.size:
             D = np.linalg.norm(X[fresh, None, :] - X[None, :, :], axis=-1)
             avg[fresh, :] = D
