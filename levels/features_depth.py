@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import cv2
 import numpy as np
 
@@ -47,12 +49,14 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     # count as invalid. Masking every dropout (dilated) would leave a third of the image.
     kernel3 = np.ones((3, 3), np.uint8)
     cv2.copyTo(cv2.dilate(z, kernel3), cv2.bitwise_not(valid), z)
-    filled = cv2.compare(z, 0.0, cv2.CMP_GT)
+    # OpenCV takes a scalar for src2; its type stubs admit arrays only.
+    filled = cv2.compare(z, cast(Any, 0.0), cv2.CMP_GT)
     # Unfilled pixels are 0, so every boundary of a wide hole is a large jump, i.e. an edge.
     z_range = cv2.morphologyEx(z, cv2.MORPH_GRADIENT, kernel3)
     noise_scale = config.depth_edge_sigmas * config.depth_noise_coeff
     excess = cv2.addWeighted(z_range, 1.0, cv2.multiply(z, z), -noise_scale, 0.0)
-    good = cv2.bitwise_and(cv2.compare(excess, config.depth_edge_abs_m, cv2.CMP_LE), filled)
+    small = cv2.compare(excess, cast(Any, config.depth_edge_abs_m), cv2.CMP_LE)
+    good = cv2.bitwise_and(small, filled)
     r = int(config.depth_edge_dilate_px)
     if r > 0:
         # A square (separable, hence cheap) rather than a disk.
