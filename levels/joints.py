@@ -156,14 +156,17 @@ class JointLevel:
         self._frame, self._stamp = bodies.frame_index, bodies.stamp
         self._bodies = {b.id: b for b in bodies.bodies}
         for b in bodies.bodies:
-            self._pose_history.setdefault(b.id, {})[bodies.frame_index] = (
-                np.asarray(b.pose, dtype=float),
-                np.asarray(b.pose_cov, dtype=float),
-            )
+            if b.observed:
+                self._pose_history.setdefault(b.id, {})[bodies.frame_index] = (
+                    np.asarray(b.pose, dtype=float),
+                    np.asarray(b.pose_cov, dtype=float),
+                )
         ids = sorted(self._bodies)
         for i, p in enumerate(ids):
             for c in ids[i + 1 :]:
-                self._correct_pair(self._bodies[p], self._bodies[c], bodies)
+                # A body out of view is no measurement: its pairs are only predicted.
+                if self._bodies[p].observed and self._bodies[c].observed:
+                    self._correct_pair(self._bodies[p], self._bodies[c], bodies)
         self._tree = tuple(self._build_tree(ids))
         joints = tuple(
             self._joint_state(pair, (pair.parent, pair.child) in self._tree_pairs())
@@ -445,7 +448,10 @@ class JointLevel:
             if pair is None or not pair.poses:
                 continue
             T_w_par, cov_par = self._predicted_parent(parent, dt, poses, covs)
-            T_p_c, cov_pc, g, var_step = self._advance(pair, dt)
+            # A pair last measured before the last frame (a body out of view) is advanced from
+            # its last measurement.
+            since = dt if pair.last_stamp is None else stamp - pair.last_stamp
+            T_p_c, cov_pc, g, var_step = self._advance(pair, since)
             # Joint increment covariance: a left perturbation along g in the pair's parent
             # frame, carried to the pair's child frame.
             Ad_cp = se3.adjoint(se3.inverse(T_p_c))

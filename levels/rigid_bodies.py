@@ -10,8 +10,10 @@ Every frame (``correct``):
    level's kinematic prediction); the one with most features inside the Mahalanobis gate (then the
    highest likelihood) is corrected by an iterated EKF. When the corrected error exceeds
    ``ransac_error_m`` or too few inliers remain, RANSAC over 3-point fits re-estimates the pose and
-   the filter is reset with inflated covariance. The supporting set is re-derived; a body below
-   ``min_features`` for ``retire_after_frames`` frames is retired and its features freed.
+   the filter is reset with inflated covariance. The supporting set is re-derived. A body is born
+   with ``min_features`` and kept while ``keep_features`` of its features are in view; below that
+   it is coasted -- along its joint when level 3 predicts it, else at constant velocity -- and
+   retired after ``retire_after_frames`` frames (``coast_frames`` when level 3 predicts it).
 4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
 5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
    segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
@@ -95,6 +97,8 @@ class _Body:
     winner: str = "constant_velocity"
     low_frames: int = 0
     fallbacks: int = 0
+    predicted: bool = False
+    """Whether level 3 predicted the body's pose at the last frame (a child in the tree)."""
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -283,8 +287,20 @@ class RigidBodyLevel:
         dt: float,
     ) -> None:
         c, m = self.config, body.members
+        body.predicted = prediction is not None and body.id in prediction.poses
         if len(m) == 0:
-            body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, None)
+            # Nothing of the body in view: coasted along its joint when level 3 predicts it.
+            if prediction is not None and body.predicted:
+                body.est = body_ekf.predict_to_pose(
+                    body.est,
+                    prediction.poses[body.id],
+                    dt,
+                    self._noise,
+                    prediction.covariances.get(body.id),
+                )
+                body.winner = "kinematic"
+            else:
+                body.est = body_ekf.predict_constant_velocity(body.est, dt, self._noise, None)
             body.poses[k] = body.est.pose
             body.low_frames += 1
             return
@@ -295,11 +311,13 @@ class RigidBodyLevel:
         r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, self._noise)
         inl = d2 < c.gate_chi2
         error = float(np.median(np.linalg.norm(r, axis=1)))
-        if (inl.sum() < c.min_features or error > c.ransac_error_m) and c.use_ransac_fallback:
+        # A body holding fewer than min_features (its face turning away) needs a majority of them.
+        need = c.min_features if len(m) >= c.min_features else max(c.keep_features, len(m) // 2 + 1)
+        if (inl.sum() < need or error > c.ransac_error_m) and c.use_ransac_fallback:
             fit = ransac_rigid(
                 m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, self._rng
             )
-            if fit.n_inliers >= c.min_features:
+            if fit.n_inliers >= need:
                 centre = m.points_b.mean(axis=0)
                 est = BodyEstimate(fit.T, body.est.twist.copy(), self._reset_cov(centre))
                 inl = fit.inliers
@@ -311,7 +329,7 @@ class RigidBodyLevel:
             del body.poses[f]
         m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
         self._note_freed(m.keep(m.misses <= c.max_feature_misses), body.id)
-        body.low_frames = 0 if len(m) >= c.min_features else body.low_frames + 1
+        body.low_frames = 0 if len(m) >= c.keep_features else body.low_frames + 1
 
     def _select_hypothesis(
         self,
@@ -380,8 +398,9 @@ class RigidBodyLevel:
 
     def _retire(self) -> None:
         keep = []
+        c = self.config
         for body in self._bodies:
-            if body.low_frames >= self.config.retire_after_frames:
+            if body.low_frames >= (c.coast_frames if body.predicted else c.retire_after_frames):
                 self._note_freed(body.members.ids, body.id)
                 body.members = _Members()
                 self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
@@ -452,12 +471,15 @@ class RigidBodyLevel:
 
     def _near_members(self, body: _Body, points: np.ndarray) -> np.ndarray:
         """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-        features (where its pose puts them), or ``link_spacing`` times their spacing."""
-        if len(body.members) == 0:
+        features or of the surface it has held (where its pose puts them), or ``link_spacing``
+        times their spacing: a part whose first features turned out of view is recognised by
+        where they were."""
+        surface = np.concatenate([body.members.points_b, body.surface])
+        if len(surface) == 0:
             return np.zeros(len(points), bool)
-        where = se3.transform_points(body.est.pose, body.members.points_b)
+        where = se3.transform_points(body.est.pose, surface)
         d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
-        return d <= link_distance(body.members.points_b, self.config)
+        return d <= link_distance(surface, self.config)
 
     def _track_ratios(
         self,
@@ -702,8 +724,12 @@ class RigidBodyLevel:
         ]
         feature_body = {int(i): STATIC_BODY for i in self._static.ids.tolist()}
         for b in self._bodies:
-            if len(b.members) < self.config.min_features:
+            # Born bodies are reported while they keep their features in view, and while level 3
+            # carries them along their joint: it then keeps predicting them.
+            observed = len(b.members) >= self.config.keep_features
+            if not observed and not b.predicted:
                 continue
+            surface = np.concatenate([b.members.points_b, b.surface])
             bodies.append(
                 BodyState(
                     id=b.id,
@@ -712,8 +738,10 @@ class RigidBodyLevel:
                     pose_cov=b.est.cov[:6, :6] + floor,
                     twist_cov=b.est.cov[6:, 6:].copy(),
                     feature_ids=b.members.ids.copy(),
-                    centroid=centroid(b.members.ids),
+                    centroid=centroid(b.members.ids) if observed or len(surface) == 0
+                    else se3.transform_points(b.est.pose, surface.mean(axis=0)[None])[0],
                     first_frame=b.first_frame,
+                    observed=observed,
                 )
             )
             feature_body.update({int(i): b.id for i in b.members.ids.tolist()})

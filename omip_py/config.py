@@ -234,8 +234,12 @@ class RigidBodiesConfig:
     """Level 2: one EKF per rigid body, RANSAC fallback, static environment, body birth."""
 
     min_features: int = 15
-    """A body is valid while at least this many features support it (seed 003); a segment needs as
-    many to become a body."""
+    """A segment needs at least this many features to become a body (seed 003)."""
+    keep_features: int = 6
+    """A body, once born, is kept while at least this many of its features are in view: a part
+    whose face turns away (a door dropping open, a lid lifted past vertical) loses most of its
+    features before new ones on its other faces join it. Below it the body is coasted (see
+    ``retire_after_frames``, ``coast_frames``)."""
     ransac_error_m: float = 0.02
     """Mean corrected feature error above which the RANSAC fallback re-estimates the motion."""
     seed: int = 0
@@ -276,7 +280,13 @@ class RigidBodiesConfig:
     reset_twist_std_rot: float = 1.0
     """Angular-velocity std (rad/s) of a body's twist covariance after birth or a RANSAC reset."""
     retire_after_frames: int = 10
-    """A body below ``min_features`` for this many consecutive frames is retired, features freed."""
+    """A body below ``keep_features`` for this many consecutive frames is retired, its features
+    freed; it may come back where it was last seen (a segment on its surface)."""
+    coast_frames: int = 30
+    """A body below ``keep_features`` that the joint level predicts (a child in the kinematic tree)
+    is coasted along its joint for up to this many frames before it is retired: a part hidden
+    while it moves -- edge-on, behind a hand -- keeps its body, and the features that come into
+    view on it join it where the joint has carried it."""
     max_feature_misses: int = 2
     """A feature outside its body's gate for more than this many consecutive frames is freed."""
     body_coordinate_memory: int = 5

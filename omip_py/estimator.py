@@ -173,6 +173,9 @@ class BodyState:
         centroid: centroid (3,) of the supporting features in camera0 at this frame.
         first_frame: frame index of the start of the body's trajectory.
         static: True for the static environment.
+        observed: False while too few of the body's features are in view to measure it (a face
+            turned away, a part behind a hand): its pose is then coasted, along its joint when the
+            joint level predicts it, and the joint level does not take it as a measurement.
     """
 
     id: int
@@ -184,6 +187,7 @@ class BodyState:
     centroid: np.ndarray
     first_frame: int
     static: bool = False
+    observed: bool = True
 
 
 @dataclass(frozen=True)
