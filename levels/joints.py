@@ -440,6 +440,7 @@ class JointLevel:
         """
         poses: dict[int, np.ndarray] = {}
         covs: dict[int, np.ndarray] = {}
+        generators: dict[int, np.ndarray] = {}
         if self.kind != "pose":
             return BodyPrediction(stamp, poses, covs)
         dt = stamp - self._stamp
@@ -467,7 +468,11 @@ class JointLevel:
                 cov = Ad_pc @ (cov_par + cov_pc + cov_step) @ Ad_pc.T
             poses[child] = T_pred
             covs[child] = 0.5 * (cov + cov.T)
-        return BodyPrediction(stamp, poses, covs)
+            parent_body = self._bodies.get(parent)
+            static_parent = parent_body is not None and parent_body.static
+            if parent == pair.parent and static_parent and np.any(g):
+                generators[child] = g
+        return BodyPrediction(stamp, poses, covs, generators)
 
     def _predicted_parent(
         self,

@@ -42,6 +42,7 @@ from omip_py.levels.rigid_bodies_membership import (
     STATIC_BODY,
     Members,
     assign_free,
+    join_along_joint,
     review_members,
 )
 from omip_py.levels.rigid_bodies_static import (
@@ -158,7 +159,7 @@ class RigidBodyLevel:
                 self._correct_body(body, k, row, z, C, prediction, dt)
             self._review_members()
             self._retire()
-            self._assign_free(k, ids)
+            self._assign_free(k, ids, prediction)
             self._segment_and_birth(k, ids, z, C)
 
         self._frame, self._stamp = k, stamp
@@ -238,9 +239,18 @@ class RigidBodyLevel:
         parts = [self._static.ids] + [b.members.ids for b in self._bodies]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
-    def _assign_free(self, k: int, ids: np.ndarray) -> None:
+    def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
         free = ids[~np.isin(ids, self._assigned_ids())]
         assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
+        if prediction is None:
+            return
+        # A body out of view takes back the features that come into view on it along its joint.
+        for body in self._bodies:
+            g = prediction.generators.get(body.id)
+            if g is None or len(body.members) >= self.config.keep_features:
+                continue
+            free = ids[~np.isin(ids, self._assigned_ids())]
+            join_along_joint(body, free, g, self._history, self._stamps, self.config)
 
     def _review_members(self) -> None:
         for body_id, freed in review_members(self._bodies, self._history, self.config):

@@ -3,6 +3,7 @@ leave the moving bodies by how well each body's motion explains their recent tra
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -24,6 +25,8 @@ __all__ = [
     "assign_free",
     "explaining_body",
     "join",
+    "join_along_joint",
+    "joint_motion",
     "near_members",
     "review_members",
     "track_ratios",
@@ -251,3 +254,88 @@ def join(
     poses = np.stack([body.pose_at(f) for f in frames])
     q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
     body.add_members(ids, q.mean(axis=0))
+
+
+def joint_motion(g: np.ndarray, p0: np.ndarray, p: np.ndarray) -> float:
+    """The joint displacement q (rad or m) that best carries points p0 (M, 3) to p (M, 3) along
+    the unit twist g = [omega; v] (6,) of a revolute (|omega| = 1) or prismatic (omega = 0)
+    joint, ``p = exp(g q) p0``, in least squares."""
+    omega, v = g[:3], g[3:]
+    if not np.any(omega):
+        return float(np.mean((p - p0) @ v))
+    centre = np.cross(omega, v)  # the point of the axis nearest the origin
+    a, b = p0 - centre, p - centre
+    a = a - np.outer(a @ omega, omega)
+    b = b - np.outer(b @ omega, omega)
+    return float(np.arctan2(np.sum(np.cross(a, b) @ omega), np.sum(a * b)))
+
+
+def join_along_joint(
+    body: Body,
+    free: np.ndarray,
+    g: np.ndarray,
+    history: FeatureHistory,
+    stamps: dict[int, float],
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """Features that come into view on a body out of view join it, and give its pose back.
+
+    A hidden body is coasted along its joint, whose rate may change while nothing of the body is
+    seen (a door slowing down as it opens): its coasted poses drift, and new features on it do not
+    fit them. Its one degree of freedom is known, though: free features near its coasted surface
+    whose last ``assign_window`` frames one joint motion explains (the track chi-square within its
+    gate), and that moved above their noise over it, are taken as its own when at least
+    ``keep_features`` of them agree. The body's poses over the window become that motion from
+    its coasted pose at the window's start; its body coordinates follow from there, so the
+    coasting error up to the window's start stays in the body's pose.
+
+    Args:
+        body: the hidden body; gains the members and its pose in place.
+        free: ids (M,) of the free features.
+        g: its joint's unit twist (6,) in camera0 (``BodyPrediction.generators``).
+        history: the features' tracks in camera0.
+        stamps: frame index -> time (s).
+        config: the level's settings.
+
+    Returns:
+        The ids that joined.
+    """
+    c = config
+    L = c.assign_window
+    none = np.zeros(0, np.int64)
+    if len(free) < c.keep_features or len(history.frames) < L:
+        return none
+    frames, pts, covs = history.tracks(free)
+    run = _runs(~np.isnan(pts[..., 0]))
+    sel = (run >= L) & near_members(body, np.nan_to_num(pts[-1], nan=1e9), c)
+    if sel.sum() < c.keep_features:
+        return none
+    ids, p, S = free[sel], pts[-L:, sel], covs[-L:, sel]
+    d = p[-1] - p[0]
+    moved = np.einsum("mi,mi->m", d, np.linalg.solve(S[-1] + S[0], d[..., None])[..., 0])
+    good = moved > c.gate_chi2
+    gate = assign_gate(L, c.assign_confidence)
+    for _ in range(3):
+        if good.sum() < c.keep_features:
+            return none
+        q = np.array([joint_motion(g, p[0, good], p[w, good]) for w in range(L)])
+        motion = np.stack([se3.exp(g * qw) for qw in q])
+        fits = track_chi2(motion, p, S, c.feature_model_std_m) < gate
+        if not (good & ~fits).any():
+            break
+        good &= fits
+    if good.sum() < c.keep_features:
+        return none
+    window = frames[-L:]
+    start = body.pose_at(window[0])
+    poses = motion @ start[None]
+    for f, T in zip(window, poses, strict=True):
+        body.poses[f] = T
+    R0, t0 = start[:3, :3], start[:3, 3]
+    body.add_members(ids[good], (p[0, good] - t0) @ R0)
+    dt = stamps[window[-1]] - stamps[window[-3]]
+    rate = (q[-1] - q[-3]) / dt if dt > 0 else 0.0
+    twist = se3.adjoint(se3.inverse(poses[-1])) @ (g * rate)
+    body.est = dataclasses.replace(body.est, pose=poses[-1], twist=twist)
+    body.seen = (window[-1], poses[-1])
+    return ids[good]

@@ -223,11 +223,16 @@ class BodyPrediction:
         stamp: the time the prediction is for.
         poses: body id -> predicted ``T_c0_b`` (4, 4).
         covariances: body id -> (6, 6) covariance of the predicted pose (body frame).
+        generators: body id -> the unit twist ``[omega; v]`` (6,) in camera0 along which its
+            joint moves it, ``T(q) = exp(g q) T``, for the prismatic and revolute children of
+            the static body: the features that come into view on a hidden body can be tested
+            against its one degree of freedom.
     """
 
     stamp: float
     poses: dict[int, np.ndarray] = field(default_factory=dict)
     covariances: dict[int, np.ndarray] = field(default_factory=dict)
+    generators: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -55,13 +55,14 @@ def _carried_box() -> SceneSpec:
     )
 
 
-def _oven() -> SceneSpec:
-    """An oven-like door hinged at its bottom edge dropping open 60 degrees, seen from about the
-    height of its top: its face turns away, losing most of its image area."""
+def _oven(drop_deg: float = 60.0, start: float = 0.2, end: float = 0.8) -> SceneSpec:
+    """An oven-like door hinged at its bottom edge dropping open ``drop_deg`` degrees between
+    the fractions ``start`` and ``end`` of the recording, seen from about the height of its top:
+    its face turns away, losing most of its image area (edge-on near 70 degrees)."""
     carcass = Box((-0.3, 0.25, 0.0), (0.3, 0.7, 0.6))
     door = Box((-0.28, 0.228, 0.05), (0.28, 0.248, 0.55))
     handle = Box((-0.15, 0.205, 0.48), (0.15, 0.228, 0.51))
-    drop = Profile(((0.0, 0.0), (0.2, 0.0), (0.8, 60 * _DEG), (1.0, 60 * _DEG)))
+    drop = Profile(((0.0, 0.0), (start, 0.0), (end, drop_deg * _DEG), (1.0, drop_deg * _DEG)))
     return SceneSpec(
         "oven",
         "a door dropping open about its bottom hinge",
@@ -104,6 +105,41 @@ def test_a_door_dropping_open_keeps_one_body_through_the_motion():
     axis_true = truth.joint_of("door").axis
     angle = np.degrees(np.arccos(min(1.0, abs(float(np.dot(joint.axis, axis_true))))))
     assert angle < 3.0
+
+
+def test_a_door_dropping_past_edge_on_keeps_its_body_and_its_joint():
+    # Dropping 100 degrees, the door's front turns edge-on near 70 and its features are all lost;
+    # its inner face comes into view after. The body is coasted along its joint meanwhile and
+    # the features of the inner face give it back: one body, alive at the end, on the door.
+    frames = 120
+    renderer = Renderer(_oven(100.0, 0.15, 0.75), SynthOptions(frames=frames, seed=4))
+    truth = renderer.truth()
+    tracker = Tracker()
+    bodies_seen: set[int] = set()
+    hidden = 0
+    last = None
+    for k in range(frames):
+        frame, labels = renderer.render(k)
+        last = tracker.step(frame)
+        fs = last.features
+        cols, rows = np.rint(fs.pixels).astype(int).T
+        hidden += int(not (labels.labels[rows, cols] == 1).any())
+        bodies_seen |= {b.id for b in last.bodies.bodies if not b.static}
+    assert hidden >= 3, "the door must lose all its features for a while"
+    assert len(bodies_seen) == 1
+    (door,) = [b for b in last.bodies.bodies if not b.static]
+    assert door.observed
+    cols, rows = np.rint(last.features.pixels).astype(int).T
+    members = np.isin(last.features.ids, door.feature_ids)
+    assert members.sum() >= 6
+    assert (labels.labels[rows, cols] == 1)[members].mean() > 0.9
+    result = tracker.finish()
+    joint = next(j for j in result.joints if j.in_tree)
+    assert joint.type == "revolute"
+    axis_true = truth.joint_of("door").axis
+    angle = np.degrees(np.arccos(min(1.0, abs(float(np.dot(joint.axis, axis_true))))))
+    assert angle < 3.0
+    assert abs(abs(joint.value) - np.radians(100.0)) < np.radians(6.0)
 
 
 def test_a_small_box_carried_away_gets_a_body():
