@@ -43,6 +43,7 @@ from omip_py.levels.rigid_bodies_membership import (
     Members,
     assign_free,
     join_along_joint,
+    register_along_joint,
     review_members,
 )
 from omip_py.levels.rigid_bodies_static import (
@@ -313,11 +314,12 @@ class RigidBodyLevel:
             twist = se3.adjoint(se3.inverse(T_carry)) @ twist
             poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
             first = carrier.first_frame
-        returning = None if carrier is not None else self._returning(points_b, birth.first_frame)
-        if returning is not None:
-            # A retired body's part back in view, where the body was last seen: it is the same
-            # body, and the motion it made before it was lost stays in its pose.
-            T_last = returning.seen_pose_at(birth.first_frame)
+        back = None if carrier is not None else self._returning(points_b, birth.first_frame)
+        if back is not None:
+            # A retired body's part back in view, where the body was last seen (or along its
+            # joint from there): it is the same body, and the motion it made before it was lost
+            # stays in its pose.
+            returning, T_last = back
             points_b = se3.transform_points(se3.inverse(T_last), points_b)
             poses = {f: T @ T_last for f, T in poses.items()}
             twist = se3.adjoint(se3.inverse(T_last)) @ twist
@@ -346,18 +348,27 @@ class RigidBodyLevel:
         self._next_id += 1
         self._bodies.append(body)
 
-    def _returning(self, points: np.ndarray, frame: int) -> Body | None:
-        """The retired body on whose surface, where it was last seen, most of these points (K, 3)
-        lie at ``frame`` (camera0), or None."""
+    def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
+        """The retired body on whose surface most of these points (K, 3) lie at ``frame``
+        (camera0), and its pose then; or None. The surface is where the body was last seen or,
+        for a body with a known joint to the static body, where along the joint it lays best
+        over the points (a drawer that moved on behind a hand)."""
         best, best_frac = None, 0.5
         for body in self._dormant:
             if len(body.surface) < 3:
                 continue
             T = body.seen_pose_at(frame)
+            link = link_distance(body.surface, self.config)
+            if body.joint_twist is not None:
+                g = body.joint_twist
+                q, _ = register_along_joint(
+                    g, se3.transform_points(T, body.surface), points, truncate=2.0 * link
+                )
+                T = se3.exp(g * q) @ T
             d, _ = cKDTree(se3.transform_points(T, body.surface)).query(points, k=1)
-            frac = float(np.mean(d <= link_distance(body.surface, self.config)))
+            frac = float(np.mean(d <= link))
             if frac > best_frac:
-                best, best_frac = body, frac
+                best, best_frac = (body, T), frac
         return best
 
     def _carrier(self, ids: np.ndarray, first_frame: int) -> Body | None:

@@ -256,18 +256,41 @@ def join(
     body.add_members(ids, q.mean(axis=0))
 
 
-def joint_motion(g: np.ndarray, p0: np.ndarray, p: np.ndarray) -> float:
-    """The joint displacement q (rad or m) that best carries points p0 (M, 3) to p (M, 3) along
+def joint_motion(g: np.ndarray, p0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The joint displacement q (rad or m) that carries each point p0 (M, 3) to p (M, 3) along
     the unit twist g = [omega; v] (6,) of a revolute (|omega| = 1) or prismatic (omega = 0)
-    joint, ``p = exp(g q) p0``, in least squares."""
+    joint, ``p = exp(g q) p0`` in least squares; (M,)."""
     omega, v = g[:3], g[3:]
     if not np.any(omega):
-        return float(np.mean((p - p0) @ v))
+        return np.asarray((p - p0) @ v, dtype=float)
     centre = np.cross(omega, v)  # the point of the axis nearest the origin
     a, b = p0 - centre, p - centre
     a = a - np.outer(a @ omega, omega)
     b = b - np.outer(b @ omega, omega)
-    return float(np.arctan2(np.sum(np.cross(a, b) @ omega), np.sum(a * b)))
+    return np.asarray(np.arctan2(np.cross(a, b) @ omega, np.einsum("mi,mi->m", a, b)))
+
+
+def register_along_joint(
+    g: np.ndarray, surface: np.ndarray, points: np.ndarray, truncate: float
+) -> tuple[float, float]:
+    """The joint displacement q that puts a body's surface (K, 3, camera0) where points (M, 3)
+    are: ``exp(g q) surface`` nearest them (truncated least squares over a grid of the joint's
+    range, then a finer one). Returns q and the points' median distance to the surface there."""
+    tree = cKDTree(surface)
+    revolute = bool(np.any(g[:3]))
+    span, step = (np.pi, np.radians(1.0)) if revolute else (0.6, 0.005)
+
+    def distances(q: float) -> np.ndarray:
+        d, _ = tree.query(se3.transform_points(se3.exp(-g * q), points), k=1)
+        return np.asarray(d)
+
+    def best(grid: np.ndarray) -> float:
+        costs = [float(np.sum(np.minimum(distances(q), truncate) ** 2)) for q in grid]
+        return float(grid[int(np.argmin(costs))])
+
+    q = best(np.arange(-span, span + step / 2, step))
+    q = best(q + np.linspace(-step, step, 21))
+    return q, float(np.median(distances(q)))
 
 
 def join_along_joint(
@@ -281,13 +304,14 @@ def join_along_joint(
     """Features that come into view on a body out of view join it, and give its pose back.
 
     A hidden body is coasted along its joint, whose rate may change while nothing of the body is
-    seen (a door slowing down as it opens): its coasted poses drift, and new features on it do not
-    fit them. Its one degree of freedom is known, though: free features near its coasted surface
-    whose last ``assign_window`` frames one joint motion explains (the track chi-square within its
-    gate), and that moved above their noise over it, are taken as its own when at least
-    ``keep_features`` of them agree. The body's poses over the window become that motion from
-    its coasted pose at the window's start; its body coordinates follow from there, so the
-    coasting error up to the window's start stays in the body's pose.
+    seen (a drawer that stops behind a hand, a door slowing down as it opens): its coasted pose
+    drifts, and new features on it do not fit it. Its one degree of freedom is known, though,
+    and so is its shape (the body-frame points it has held). Free features whose last
+    ``assign_window`` frames one motion along the joint explains (the track chi-square within
+    its gate), and that moved above their noise over it, are the body's when at least
+    ``keep_features`` of them agree and, at the joint value that lays the body's shape over
+    them, they lie on it (median distance within the body's link distance). The body's poses
+    over the window become that motion from there.
 
     Args:
         body: the hidden body; gains the members and its pose in place.
@@ -303,31 +327,39 @@ def join_along_joint(
     c = config
     L = c.assign_window
     none = np.zeros(0, np.int64)
-    if len(free) < c.keep_features or len(history.frames) < L:
+    shape = np.concatenate([body.members.points_b, body.surface])
+    if len(free) < c.keep_features or len(history.frames) < L or len(shape) < c.keep_features:
         return none
     frames, pts, covs = history.tracks(free)
     run = _runs(~np.isnan(pts[..., 0]))
-    sel = (run >= L) & near_members(body, np.nan_to_num(pts[-1], nan=1e9), c)
-    if sel.sum() < c.keep_features:
-        return none
-    ids, p, S = free[sel], pts[-L:, sel], covs[-L:, sel]
+    ids, p, S = free[run >= L], pts[-L:, run >= L], covs[-L:, run >= L]
     d = p[-1] - p[0]
     moved = np.einsum("mi,mi->m", d, np.linalg.solve(S[-1] + S[0], d[..., None])[..., 0])
-    good = moved > c.gate_chi2
+    ids, p, S = ids[moved > c.gate_chi2], p[:, moved > c.gate_chi2], S[:, moved > c.gate_chi2]
+    if len(ids) < c.keep_features:
+        return none
     gate = assign_gate(L, c.assign_confidence)
-    for _ in range(3):
+    # the common motion: the median of every feature's own, then refitted on those it explains
+    q = np.array([float(np.median(joint_motion(g, p[0], p[w]))) for w in range(L)])
+    for _ in range(2):
+        motion = np.stack([se3.exp(g * qw) for qw in q])
+        good = track_chi2(motion, p, S, c.feature_model_std_m) < gate
         if good.sum() < c.keep_features:
             return none
-        q = np.array([joint_motion(g, p[0, good], p[w, good]) for w in range(L)])
-        motion = np.stack([se3.exp(g * qw) for qw in q])
-        fits = track_chi2(motion, p, S, c.feature_model_std_m) < gate
-        if not (good & ~fits).any():
-            break
-        good &= fits
+        q = np.array([float(np.mean(joint_motion(g, p[0, good], p[w, good]))) for w in range(L)])
+    motion = np.stack([se3.exp(g * qw) for qw in q])
+    good &= track_chi2(motion, p, S, c.feature_model_std_m) < gate
     if good.sum() < c.keep_features:
         return none
     window = frames[-L:]
-    start = body.pose_at(window[0])
+    coasted = body.pose_at(window[0])
+    link = link_distance(shape, c)
+    offset, spread = register_along_joint(
+        g, se3.transform_points(coasted, shape), p[0, good], truncate=2.0 * link
+    )
+    if spread > link:
+        return none
+    start = se3.exp(g * offset) @ coasted
     poses = motion @ start[None]
     for f, T in zip(window, poses, strict=True):
         body.poses[f] = T

@@ -40,6 +40,9 @@ class Body:
     fallbacks: int = 0
     predicted: bool = False
     """Whether level 3 predicted the body's pose at the last frame (a child in the tree)."""
+    joint_twist: np.ndarray | None = None
+    """The unit twist (6,) in camera0 of its joint with the static body, as level 3 last gave it
+    (``BodyPrediction.generators``): where to look for the part when it comes back."""
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -95,6 +98,8 @@ def correct_body(
     """
     c, m = config, body.members
     body.predicted = prediction is not None and body.id in prediction.poses
+    if prediction is not None and body.id in prediction.generators:
+        body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
         # Nothing of the body in view: coasted along its joint when level 3 predicts it.
         if prediction is not None and body.predicted:
