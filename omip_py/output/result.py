@@ -115,6 +115,7 @@ def body_to_dict(body: BodyState, last_frame: int) -> dict[str, Any]:
         "last_frame": int(last_frame),
         "pose": _round(body.pose),
         "centroid": _round(body.centroid),
+        "observed": bool(body.observed),
     }
 
 
