@@ -10,8 +10,10 @@ Every frame (``correct``):
    level's kinematic prediction); the one with most features inside the Mahalanobis gate (then the
    highest likelihood) is corrected by an iterated EKF. When the corrected error exceeds
    ``ransac_error_m`` or too few inliers remain, RANSAC over 3-point fits re-estimates the pose and
-   the filter is reset with inflated covariance. The supporting set is re-derived; a body below
-   ``min_features`` for ``retire_after_frames`` frames is retired and its features freed.
+   the filter is reset with inflated covariance. The supporting set is re-derived. A body is born
+   with ``min_features`` and kept while ``keep_features`` of its features are in view; below that
+   it is coasted -- along its joint when level 3 predicts it, else at constant velocity -- and
+   retired after ``retire_after_frames`` frames (``coast_frames`` when level 3 predicts it).
 4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
 5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
    segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
@@ -40,6 +42,8 @@ from omip_py.levels.rigid_bodies_membership import (
     STATIC_BODY,
     Members,
     assign_free,
+    join_along_joint,
+    register_along_joint,
     review_members,
 )
 from omip_py.levels.rigid_bodies_static import (
@@ -156,7 +160,7 @@ class RigidBodyLevel:
                 self._correct_body(body, k, row, z, C, prediction, dt)
             self._review_members()
             self._retire()
-            self._assign_free(k, ids)
+            self._assign_free(k, ids, prediction)
             self._segment_and_birth(k, ids, z, C)
 
         self._frame, self._stamp = k, stamp
@@ -223,8 +227,9 @@ class RigidBodyLevel:
 
     def _retire(self) -> None:
         keep = []
+        c = self.config
         for body in self._bodies:
-            if body.low_frames >= self.config.retire_after_frames:
+            if body.low_frames >= (c.coast_frames if body.predicted else c.retire_after_frames):
                 self._note_freed(body.members.ids, body.id)
                 body.members = Members()
                 self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
@@ -239,9 +244,18 @@ class RigidBodyLevel:
         parts = [self._static.ids] + [b.members.ids for b in self._bodies]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
-    def _assign_free(self, k: int, ids: np.ndarray) -> None:
+    def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
         free = ids[~np.isin(ids, self._assigned_ids())]
         assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
+        if prediction is None:
+            return
+        # A body out of view takes back the features that come into view on it along its joint.
+        for body in self._bodies:
+            g = prediction.generators.get(body.id)
+            if g is None or len(body.members) >= self.config.keep_features:
+                continue
+            free = ids[~np.isin(ids, self._assigned_ids())]
+            join_along_joint(body, free, g, self._history, self._stamps, self.config)
 
     def _review_members(self) -> None:
         for body_id, freed in review_members(self._bodies, self._history, self.config):
@@ -304,11 +318,12 @@ class RigidBodyLevel:
             twist = se3.adjoint(se3.inverse(T_carry)) @ twist
             poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
             first = carrier.first_frame
-        returning = None if carrier is not None else self._returning(points_b, birth.first_frame)
-        if returning is not None:
-            # A retired body's part back in view, where the body was last seen: it is the same
-            # body, and the motion it made before it was lost stays in its pose.
-            T_last = returning.seen_pose_at(birth.first_frame)
+        back = None if carrier is not None else self._returning(points_b, birth.first_frame)
+        if back is not None:
+            # A retired body's part back in view, where the body was last seen (or along its
+            # joint from there): it is the same body, and the motion it made before it was lost
+            # stays in its pose.
+            returning, T_last = back
             points_b = se3.transform_points(se3.inverse(T_last), points_b)
             poses = {f: T @ T_last for f, T in poses.items()}
             twist = se3.adjoint(se3.inverse(T_last)) @ twist
@@ -337,18 +352,27 @@ class RigidBodyLevel:
         self._next_id += 1
         self._bodies.append(body)
 
-    def _returning(self, points: np.ndarray, frame: int) -> Body | None:
-        """The retired body on whose surface, where it was last seen, most of these points (K, 3)
-        lie at ``frame`` (camera0), or None."""
+    def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
+        """The retired body on whose surface most of these points (K, 3) lie at ``frame``
+        (camera0), and its pose then; or None. The surface is where the body was last seen or,
+        for a body with a known joint to the static body, where along the joint it lays best
+        over the points (a drawer that moved on behind a hand)."""
         best, best_frac = None, 0.5
         for body in self._dormant:
             if len(body.surface) < 3:
                 continue
             T = body.seen_pose_at(frame)
+            link = link_distance(body.surface, self.config)
+            if body.joint_twist is not None:
+                g = body.joint_twist
+                q, _ = register_along_joint(
+                    g, se3.transform_points(T, body.surface), points, truncate=2.0 * link
+                )
+                T = se3.exp(g * q) @ T
             d, _ = cKDTree(se3.transform_points(T, body.surface)).query(points, k=1)
-            frac = float(np.mean(d <= link_distance(body.surface, self.config)))
+            frac = float(np.mean(d <= link))
             if frac > best_frac:
-                best, best_frac = body, frac
+                best, best_frac = (body, T), frac
         return best
 
     def _carrier(self, ids: np.ndarray, first_frame: int) -> Body | None:
@@ -412,8 +436,12 @@ class RigidBodyLevel:
         ]
         feature_body = {int(i): STATIC_BODY for i in self._static.ids.tolist()}
         for b in self._bodies:
-            if len(b.members) < self.config.min_features:
+            # Born bodies are reported while they keep their features in view, and while level 3
+            # carries them along their joint: it then keeps predicting them.
+            observed = len(b.members) >= self.config.keep_features
+            if not observed and not b.predicted:
                 continue
+            surface = np.concatenate([b.members.points_b, b.surface])
             bodies.append(
                 BodyState(
                     id=b.id,
@@ -422,8 +450,10 @@ class RigidBodyLevel:
                     pose_cov=b.est.cov[:6, :6] + floor,
                     twist_cov=b.est.cov[6:, 6:].copy(),
                     feature_ids=b.members.ids.copy(),
-                    centroid=centroid(b.members.ids),
+                    centroid=centroid(b.members.ids) if observed or len(surface) == 0
+                    else se3.transform_points(b.est.pose, surface.mean(axis=0)[None])[0],
                     first_frame=b.first_frame,
+                    observed=observed,
                 )
             )
             feature_body.update({int(i): b.id for i in b.members.ids.tolist()})

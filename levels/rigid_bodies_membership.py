@@ -3,6 +3,7 @@ leave the moving bodies by how well each body's motion explains their recent tra
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -29,6 +30,8 @@ __all__ = [
     "assign_free",
     "explaining_body",
     "join",
+    "join_along_joint",
+    "joint_motion",
     "near_members",
     "review_members",
     "track_ratios",
@@ -151,12 +154,15 @@ def explaining_body(
 
 def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
     """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-    features (where its pose puts them), or ``link_spacing`` times their spacing."""
-    if len(body.members) == 0:
+    features or of the surface it has held (where its pose puts them), or ``link_spacing`` times
+    their spacing: a part whose first features turned out of view is recognised by where they
+    were."""
+    surface = np.concatenate([body.members.points_b, body.surface])
+    if len(surface) == 0:
         return np.zeros(len(points), bool)
-    where = se3.transform_points(body.est.pose, body.members.points_b)
+    where = se3.transform_points(body.est.pose, surface)
     d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
-    return d <= link_distance(body.members.points_b, config)
+    return d <= link_distance(surface, config)
 
 
 def track_ratios(
@@ -259,3 +265,120 @@ def join(
     poses = np.stack([body.pose_at(f) for f in frames])
     q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
     body.add_members(ids, q.mean(axis=0))
+
+
+def joint_motion(g: np.ndarray, p0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The joint displacement q (rad or m) that carries each point p0 (M, 3) to p (M, 3) along
+    the unit twist g = [omega; v] (6,) of a revolute (|omega| = 1) or prismatic (omega = 0)
+    joint, ``p = exp(g q) p0`` in least squares; (M,)."""
+    omega, v = g[:3], g[3:]
+    if not np.any(omega):
+        return np.asarray((p - p0) @ v, dtype=float)
+    centre = np.cross(omega, v)  # the point of the axis nearest the origin
+    a, b = p0 - centre, p - centre
+    a = a - np.outer(a @ omega, omega)
+    b = b - np.outer(b @ omega, omega)
+    return np.asarray(np.arctan2(np.cross(a, b) @ omega, np.einsum("mi,mi->m", a, b)))
+
+
+def register_along_joint(
+    g: np.ndarray, surface: np.ndarray, points: np.ndarray, truncate: float
+) -> tuple[float, float]:
+    """The joint displacement q that puts a body's surface (K, 3, camera0) where points (M, 3)
+    are: ``exp(g q) surface`` nearest them (truncated least squares over a grid of the joint's
+    range, then a finer one). Returns q and the points' median distance to the surface there."""
+    tree = cKDTree(surface)
+    revolute = bool(np.any(g[:3]))
+    span, step = (np.pi, np.radians(1.0)) if revolute else (0.6, 0.005)
+
+    def distances(q: float) -> np.ndarray:
+        d, _ = tree.query(se3.transform_points(se3.exp(-g * q), points), k=1)
+        return np.asarray(d)
+
+    def best(grid: np.ndarray) -> float:
+        costs = [float(np.sum(np.minimum(distances(q), truncate) ** 2)) for q in grid]
+        return float(grid[int(np.argmin(costs))])
+
+    q = best(np.arange(-span, span + step / 2, step))
+    q = best(q + np.linspace(-step, step, 21))
+    return q, float(np.median(distances(q)))
+
+
+def join_along_joint(
+    body: Body,
+    free: np.ndarray,
+    g: np.ndarray,
+    history: FeatureHistory,
+    stamps: dict[int, float],
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """Features that come into view on a body out of view join it, and give its pose back.
+
+    A hidden body is coasted along its joint, whose rate may change while nothing of the body is
+    seen (a drawer that stops behind a hand, a door slowing down as it opens): its coasted pose
+    drifts, and new features on it do not fit it. Its one degree of freedom is known, though,
+    and so is its shape (the body-frame points it has held). Free features whose last
+    ``assign_window`` frames one motion along the joint explains (the track chi-square within
+    its gate), and that moved above their noise over it, are the body's when at least
+    ``keep_features`` of them agree and, at the joint value that lays the body's shape over
+    them, they lie on it (median distance within the body's link distance). The body's poses
+    over the window become that motion from there.
+
+    Args:
+        body: the hidden body; gains the members and its pose in place.
+        free: ids (M,) of the free features.
+        g: its joint's unit twist (6,) in camera0 (``BodyPrediction.generators``).
+        history: the features' tracks in camera0.
+        stamps: frame index -> time (s).
+        config: the level's settings.
+
+    Returns:
+        The ids that joined.
+    """
+    c = config
+    L = c.assign_window
+    none = np.zeros(0, np.int64)
+    shape = np.concatenate([body.members.points_b, body.surface])
+    if len(free) < c.keep_features or len(history.frames) < L or len(shape) < c.keep_features:
+        return none
+    frames, pts, covs = history.tracks(free)
+    run = _runs(~np.isnan(pts[..., 0]))
+    ids, p, S = free[run >= L], pts[-L:, run >= L], covs[-L:, run >= L]
+    d = p[-1] - p[0]
+    moved = np.einsum("mi,mi->m", d, np.linalg.solve(S[-1] + S[0], d[..., None])[..., 0])
+    ids, p, S = ids[moved > c.gate_chi2], p[:, moved > c.gate_chi2], S[:, moved > c.gate_chi2]
+    if len(ids) < c.keep_features:
+        return none
+    gate = assign_gate(L, c.assign_confidence)
+    # the common motion: the median of every feature's own, then refitted on those it explains
+    q = np.array([float(np.median(joint_motion(g, p[0], p[w]))) for w in range(L)])
+    for _ in range(2):
+        motion = np.stack([se3.exp(g * qw) for qw in q])
+        good = track_chi2(motion, p, S, c.feature_model_std_m) < gate
+        if good.sum() < c.keep_features:
+            return none
+        q = np.array([float(np.mean(joint_motion(g, p[0, good], p[w, good]))) for w in range(L)])
+    motion = np.stack([se3.exp(g * qw) for qw in q])
+    good &= track_chi2(motion, p, S, c.feature_model_std_m) < gate
+    if good.sum() < c.keep_features:
+        return none
+    window = frames[-L:]
+    coasted = body.pose_at(window[0])
+    link = link_distance(shape, c)
+    offset, spread = register_along_joint(
+        g, se3.transform_points(coasted, shape), p[0, good], truncate=2.0 * link
+    )
+    if spread > link:
+        return none
+    start = se3.exp(g * offset) @ coasted
+    poses = motion @ start[None]
+    for f, T in zip(window, poses, strict=True):
+        body.poses[f] = T
+    R0, t0 = start[:3, :3], start[:3, 3]
+    body.add_members(ids[good], (p[0, good] - t0) @ R0)
+    dt = stamps[window[-1]] - stamps[window[-3]]
+    rate = (q[-1] - q[-3]) / dt if dt > 0 else 0.0
+    twist = se3.adjoint(se3.inverse(poses[-1])) @ (g * rate)
+    body.est = dataclasses.replace(body.est, pose=poses[-1], twist=twist)
+    body.seen = (window[-1], poses[-1])
+    return ids[good]

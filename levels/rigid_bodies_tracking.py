@@ -38,6 +38,11 @@ class Body:
     winner: str = "constant_velocity"
     low_frames: int = 0
     fallbacks: int = 0
+    predicted: bool = False
+    """Whether level 3 predicted the body's pose at the last frame (a child in the tree)."""
+    joint_twist: np.ndarray | None = None
+    """The unit twist (6,) in camera0 of its joint with the static body, as level 3 last gave it
+    (``BodyPrediction.generators``): where to look for the part when it comes back."""
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -92,8 +97,22 @@ def correct_body(
         The ids of the members that left the body (outside the gate too long).
     """
     c, m = config, body.members
+    body.predicted = prediction is not None and body.id in prediction.poses
+    if prediction is not None and body.id in prediction.generators:
+        body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
-        body.est = body_ekf.predict_constant_velocity(body.est, dt, noise, None)
+        # Nothing of the body in view: coasted along its joint when level 3 predicts it.
+        if prediction is not None and body.predicted:
+            body.est = body_ekf.predict_to_pose(
+                body.est,
+                prediction.poses[body.id],
+                dt,
+                noise,
+                prediction.covariances.get(body.id),
+            )
+            body.winner = "kinematic"
+        else:
+            body.est = body_ekf.predict_constant_velocity(body.est, dt, noise, None)
         body.poses[k] = body.est.pose
         body.low_frames += 1
         return np.zeros(0, np.int64)
@@ -103,9 +122,11 @@ def correct_body(
     r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, noise)
     inl = d2 < c.gate_chi2
     error = float(np.median(np.linalg.norm(r, axis=1)))
-    if (inl.sum() < c.min_features or error > c.ransac_error_m) and c.use_ransac_fallback:
+    # A body holding fewer than min_features (its face turning away) needs a majority of them.
+    need = c.min_features if len(m) >= c.min_features else max(c.keep_features, len(m) // 2 + 1)
+    if (inl.sum() < need or error > c.ransac_error_m) and c.use_ransac_fallback:
         fit = ransac_rigid(m.points_b, zb, c.ransac_threshold_m, c.ransac_iterations, rng)
-        if fit.n_inliers >= c.min_features:
+        if fit.n_inliers >= need:
             centre = m.points_b.mean(axis=0)
             est = BodyEstimate(fit.T, body.est.twist.copy(), reset_covariance(centre, c))
             inl = fit.inliers
@@ -117,7 +138,7 @@ def correct_body(
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
     freed = m.keep(m.misses <= c.max_feature_misses)
-    body.low_frames = 0 if len(m) >= c.min_features else body.low_frames + 1
+    body.low_frames = 0 if len(m) >= c.keep_features else body.low_frames + 1
     return freed
 
 

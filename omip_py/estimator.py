@@ -173,6 +173,9 @@ class BodyState:
         centroid: centroid (3,) of the supporting features in camera0 at this frame.
         first_frame: frame index of the start of the body's trajectory.
         static: True for the static environment.
+        observed: False while too few of the body's features are in view to measure it (a face
+            turned away, a part behind a hand): its pose is then coasted, along its joint when the
+            joint level predicts it, and the joint level does not take it as a measurement.
     """
 
     id: int
@@ -184,6 +187,7 @@ class BodyState:
     centroid: np.ndarray
     first_frame: int
     static: bool = False
+    observed: bool = True
 
 
 @dataclass(frozen=True)
@@ -219,11 +223,16 @@ class BodyPrediction:
         stamp: the time the prediction is for.
         poses: body id -> predicted ``T_c0_b`` (4, 4).
         covariances: body id -> (6, 6) covariance of the predicted pose (body frame).
+        generators: body id -> the unit twist ``[omega; v]`` (6,) in camera0 along which its
+            joint moves it, ``T(q) = exp(g q) T``, for the prismatic and revolute children of
+            the static body: the features that come into view on a hidden body can be tested
+            against its one degree of freedom.
     """
 
     stamp: float
     poses: dict[int, np.ndarray] = field(default_factory=dict)
     covariances: dict[int, np.ndarray] = field(default_factory=dict)
+    generators: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
