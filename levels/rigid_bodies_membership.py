@@ -17,6 +17,7 @@ from omip_py.levels.rigid_bodies_tracks import (
     FeatureHistory,
     assign_gate,
     information,
+    track_chi2,
     window_chi2,
 )
 from omip_py.models import se3
