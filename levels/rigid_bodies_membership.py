@@ -155,10 +155,12 @@ def explaining_body(
 
 def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
     """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-    features or of the surface it has held (where its pose puts them), or ``link_spacing`` times
-    their spacing: a part whose first features turned out of view is recognised by where they
-    were."""
-    surface = np.concatenate([body.members.points_b, body.surface])
+    features (where its pose puts them), or ``link_spacing`` times their spacing. A body with
+    fewer than ``keep_features`` in view is looked for where the surface it has held is: a part
+    whose first features turned out of view is recognised by where they were."""
+    surface = body.members.points_b
+    if len(surface) < config.keep_features:
+        surface = np.concatenate([surface, body.surface])
     if len(surface) == 0:
         return np.zeros(len(points), bool)
     where = se3.transform_points(body.est.pose, surface)
