@@ -300,9 +300,12 @@ class JointLevel:
             if span < max(cfg.min_travel_m, cfg.eligible_sigmas * sp):
                 return False
             if self.kind == "pose":
-                # A slide does not rotate: clear evidence of rotation rules it out.
+                # A slide does not rotate: clear evidence of rotation rules it out. The recent
+                # rotations are summarised by their coordinate-wise median, which a single
+                # orientation flip among them does not move (the median of their angles it does).
                 sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
-                angle = np.median([se3.rotation_angle(h.D) for h in pair.history[-5:]])
+                w = np.array([se3.log(h.D)[:3] for h in pair.history[-5:]])
+                angle = float(np.linalg.norm(np.median(w, axis=0)))
                 return bool(angle < cfg.eligible_sigmas * sr)
             # With positions only, a path that curves significantly (the revolute filter's circle
             # fit beat a line) over a sweep of ``min_arc_deg`` is not a slide either.

@@ -111,6 +111,11 @@ class RevoluteFilter(JointFilter):
         gain = len(pts) * (line_rms**2 - circle_rms**2) / sp**2
         if gain < self.settings.curvature_sigmas**2:
             return
+        # A point's angle about a centre is defined only when the point is several noise sigmas
+        # from it: a cloud of samples at rest fits a circle of a noise-sized radius better than
+        # a line, and its angles wind at random (a filter started on one spins).
+        if r < self.settings.init_sigmas * self._d_pos_noise(m):
+            return
         p = nearest_point_on_line(centre, n, x0)
         theta = float(ang[-1])
         dt = _frame_dt(history)
