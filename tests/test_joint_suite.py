@@ -107,3 +107,67 @@ def test_path_spikes_are_the_gross_samples_only():
     assert set(gross) <= found
     elsewhere = [k for k in found if min(abs(k - g) for g in gross) > 2]
     assert len(elsewhere) <= 1
+
+
+def _suite_track(**fields: object) -> tuple[str, str]:
+    """(estimated, true) type of a logged track of the suite's generator."""
+    spec = LoggedTrackSpec(**fields)  # type: ignore[arg-type]
+    g = logged_track(spec)
+    stamps = None if spec.irregular else g.stamps
+    est = estimate_track(poses_to_track(g.poses, spec.positions_only), stamps, refine=False)
+    return est.online.type, spec.joint_type
+
+
+def test_a_slow_swing_of_positions_does_not_start_on_its_rest_cloud():
+    # A 3-DoF swing of 32 deg, radius 0.62 m, 6 mm of noise, 5 % outliers, irregular sampling:
+    # 45 samples at rest, then 3 cm of travel, fit a circle of 1 cm radius better than a line. A
+    # revolute filter started on it spins (95 rad/s, half a turn a sample) and the swing ends
+    # disconnected; a circle must lie several noise sigmas from its points to define angles.
+    estimated, truth = _suite_track(
+        kind="revolute", positions_only=True, n=231, extent=0.5649722505050577,
+        radius=0.6239847150615792, horizontal=True, rot_noise_deg=1.1182118509708152,
+        pos_noise_m=0.005924017739978801, outlier_rate=0.05, flip_rate=0.0, stops=0,
+        reversal=False, irregular=True, seed=1626422536,
+    )
+    assert estimated == truth == "revolute"
+
+
+def test_one_orientation_flip_among_the_last_poses_does_not_make_a_slide_rotate():
+    # A 6-DoF slide of 11 cm with a reversal and orientation flips: one flip among its last five
+    # poses lifted the median of their rotation angles above three sigmas, which ruled the slide
+    # out and left it to revolute, though prismatic had the better score.
+    estimated, truth = _suite_track(
+        kind="prismatic", positions_only=False, n=57, extent=0.11450538601096513,
+        radius=0.3642562535629631, horizontal=True, rot_noise_deg=0.9397644580109583,
+        pos_noise_m=0.004474529276787676, outlier_rate=0.0, flip_rate=0.01747836756487525,
+        stops=0, reversal=True, irregular=False, seed=1729917950,
+    )
+    assert estimated == truth == "prismatic"
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        # 22 irregular samples with 8 mm of noise and 3 % outliers
+        dict(
+            n=22, extent=1.6043411585260923, radius=0.207995864761786,
+            rot_noise_deg=1.7818968081551951, pos_noise_m=0.008493842834882139,
+            outlier_rate=0.03, stops=0, irregular=True, seed=141911080,
+        ),
+        # 25 samples with 2.5 mm of noise, 2 % outliers and two stops
+        dict(
+            n=25, extent=2.054548473003466, radius=0.25537063946105726,
+            rot_noise_deg=0.5762739937254022, pos_noise_m=0.002545777654771894,
+            outlier_rate=0.02, stops=2, irregular=False, seed=1055650967,
+        ),
+    ],
+)
+def test_a_short_smooth_free_path_is_not_an_arc_for_free(fields):
+    # A short free path of positions fits a circle within its noise; a revolute filter started
+    # from that fit, level with the free motion, then predicted the path better by refitting
+    # it. Charged the Occam factor of its four fitted parameters, it no longer wins.
+    estimated, truth = _suite_track(
+        kind="free", positions_only=True, horizontal=False, flip_rate=0.0, reversal=False,
+        **fields,
+    )
+    assert estimated == truth == "disconnected"
