@@ -9,12 +9,11 @@ constant-velocity filter for "disconnected".
 
 Model selection is recursive Bayesian: the score of each model accumulates its predictive log
 likelihood minus an Occam penalty per static parameter, decaying with a bounded memory so that a
-pair can change its mind (a joint whose geometry is fitted to the history when it starts also pays
-its parameters' BIC factor, ``k/2 log n``, then); the posterior is the softmax of the scores, every
-frame. A joint is not allowed to beat the simpler models before its range is clearly above the
-noise: prismatic needs a travel of a few noise sigmas, revolute a swept angle (on 6-DoF poses a few
-rotation sigmas, with positions only ``min_arc_deg``), never the residual alone, because a long
-drawer that bends by a centimetre fits a circle of metres of radius.
+pair can change its mind; the posterior is the softmax of the scores, every frame. A joint is not
+allowed to beat the simpler models before its range is clearly above the noise: prismatic needs a
+travel of a few noise sigmas, revolute a swept angle (on 6-DoF poses a few rotation sigmas, with
+positions only ``min_arc_deg``), never the residual alone, because a long drawer that bends by a
+centimetre fits a circle of metres of radius.
 
 The kinematic tree is the minimum spanning forest (rooted at body 0) whose edge costs are
 ``-log P(best non-disconnected model)`` over the pair's whole history, without decay.
@@ -262,9 +261,6 @@ class JointLevel:
             # could describe it carry the evidence. A new joint starts level with the best of
             # them and must then win by predicting better. A restarted joint (it had lost track)
             # starts below the free motion, so that a free motion does not flicker through joints.
-            # A new joint's geometry was fitted to the history it starts from, so it has not
-            # paid for learning it with worse predictions: it starts below the best by the
-            # parameters' Occam factor (``_birth_cost``).
             # The whole-history score does not forgive a restart: a joint that lost track of a
             # free motion and restarted on its last still frames would otherwise enter the tree
             # (the free box at rest after 300 frames was called revolute).
@@ -274,9 +270,7 @@ class JointLevel:
                 if restarted:
                     start = scores["disconnected"] - self.config.restart_margin_nats
                 else:
-                    start = max(v for n, v in scores.items() if n != name) - _birth_cost(
-                        name, len(pair.history)
-                    )
+                    start = max(v for n, v in scores.items() if n != name)
                 scores[name] = max(scores[name], start)
         if self.kind == "position" and not self._eligible(pair, "revolute", m):
             # With positions only, a circle's centre is not identifiable before its arc sweeps
@@ -587,16 +581,6 @@ class JointLevel:
             point_std_m=float(res.point_std) if js.type == "revolute" else js.point_std_m,
             in_tree=js.in_tree,
         )
-
-
-def _birth_cost(name: str, n_fitted: int) -> float:
-    """Occam factor (nats) of a joint's geometry fitted to ``n_fitted`` measurements.
-
-    The BIC approximation ``k/2 log n`` of the evidence a model with k static parameters loses
-    to their fit: a short smooth free path fits an arc within the noise, and a revolute filter
-    started from that fit would otherwise predict it as well as the free motion at no cost.
-    """
-    return 0.5 * _N_PARAMS[name] * float(np.log(max(n_fitted, 1)))
 
 
 def _position_cov(pair: _Pair) -> np.ndarray:

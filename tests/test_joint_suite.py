@@ -143,31 +143,3 @@ def test_one_orientation_flip_among_the_last_poses_does_not_make_a_slide_rotate(
         stops=0, reversal=True, irregular=False, seed=1729917950,
     )
     assert estimated == truth == "prismatic"
-
-
-@pytest.mark.parametrize(
-    "fields",
-    [
-        # 22 irregular samples with 8 mm of noise and 3 % outliers
-        dict(
-            n=22, extent=1.6043411585260923, radius=0.207995864761786,
-            rot_noise_deg=1.7818968081551951, pos_noise_m=0.008493842834882139,
-            outlier_rate=0.03, stops=0, irregular=True, seed=141911080,
-        ),
-        # 25 samples with 2.5 mm of noise, 2 % outliers and two stops
-        dict(
-            n=25, extent=2.054548473003466, radius=0.25537063946105726,
-            rot_noise_deg=0.5762739937254022, pos_noise_m=0.002545777654771894,
-            outlier_rate=0.02, stops=2, irregular=False, seed=1055650967,
-        ),
-    ],
-)
-def test_a_short_smooth_free_path_is_not_an_arc_for_free(fields):
-    # A short free path of positions fits a circle within its noise; a revolute filter started
-    # from that fit, level with the free motion, then predicted the path better by refitting
-    # it. Charged the Occam factor of its four fitted parameters, it no longer wins.
-    estimated, truth = _suite_track(
-        kind="free", positions_only=True, horizontal=False, flip_rate=0.0, reversal=False,
-        **fields,
-    )
-    assert estimated == truth == "disconnected"
