@@ -107,3 +107,39 @@ def test_path_spikes_are_the_gross_samples_only():
     assert set(gross) <= found
     elsewhere = [k for k in found if min(abs(k - g) for g in gross) > 2]
     assert len(elsewhere) <= 1
+
+
+def _suite_track(**fields: object) -> tuple[str, str]:
+    """(estimated, true) type of a logged track of the suite's generator."""
+    spec = LoggedTrackSpec(**fields)  # type: ignore[arg-type]
+    g = logged_track(spec)
+    stamps = None if spec.irregular else g.stamps
+    est = estimate_track(poses_to_track(g.poses, spec.positions_only), stamps, refine=False)
+    return est.online.type, spec.joint_type
+
+
+def test_a_slow_swing_of_positions_does_not_start_on_its_rest_cloud():
+    # A 3-DoF swing of 32 deg, radius 0.62 m, 6 mm of noise, 5 % outliers, irregular sampling:
+    # 45 samples at rest, then 3 cm of travel, fit a circle of 1 cm radius better than a line. A
+    # revolute filter started on it spins (95 rad/s, half a turn a sample) and the swing ends
+    # disconnected; a circle must lie several noise sigmas from its points to define angles.
+    estimated, truth = _suite_track(
+        kind="revolute", positions_only=True, n=231, extent=0.5649722505050577,
+        radius=0.6239847150615792, horizontal=True, rot_noise_deg=1.1182118509708152,
+        pos_noise_m=0.005924017739978801, outlier_rate=0.05, flip_rate=0.0, stops=0,
+        reversal=False, irregular=True, seed=1626422536,
+    )
+    assert estimated == truth == "revolute"
+
+
+def test_one_orientation_flip_among_the_last_poses_does_not_make_a_slide_rotate():
+    # A 6-DoF slide of 11 cm with a reversal and orientation flips: one flip among its last five
+    # poses lifted the median of their rotation angles above three sigmas, which ruled the slide
+    # out and left it to revolute, though prismatic had the better score.
+    estimated, truth = _suite_track(
+        kind="prismatic", positions_only=False, n=57, extent=0.11450538601096513,
+        radius=0.3642562535629631, horizontal=True, rot_noise_deg=0.9397644580109583,
+        pos_noise_m=0.004474529276787676, outlier_rate=0.0, flip_rate=0.01747836756487525,
+        stops=0, reversal=True, irregular=False, seed=1729917950,
+    )
+    assert estimated == truth == "prismatic"
