@@ -11,9 +11,10 @@ Every frame (``correct``):
    highest likelihood) is corrected by an iterated EKF. When the corrected error exceeds
    ``ransac_error_m`` or too few inliers remain, RANSAC over 3-point fits re-estimates the pose and
    the filter is reset with inflated covariance. The supporting set is re-derived. A body is born
-   with ``min_features`` and kept while ``keep_features`` of its features are in view; below that
-   it is coasted -- along its joint when level 3 predicts it, else at constant velocity -- and
-   retired after ``retire_after_frames`` frames (``coast_frames`` when level 3 predicts it).
+   with ``min_features`` and measured while that many of its features are in view, or
+   ``keep_features`` once level 3 knows its joint (prismatic or revolute); below that it is
+   coasted -- along its joint when level 3 predicts it, else at constant velocity -- and retired
+   after ``retire_after_frames`` frames (``coast_frames`` for a body with a known joint).
 4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
 5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
    segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
@@ -229,7 +230,7 @@ class RigidBodyLevel:
         keep = []
         c = self.config
         for body in self._bodies:
-            if body.low_frames >= (c.coast_frames if body.predicted else c.retire_after_frames):
+            if body.low_frames >= (c.coast_frames if body.articulated else c.retire_after_frames):
                 self._note_freed(body.members.ids, body.id)
                 body.members = Members()
                 self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
@@ -438,8 +439,8 @@ class RigidBodyLevel:
         for b in self._bodies:
             # Born bodies are reported while they keep their features in view, and while level 3
             # carries them along their joint: it then keeps predicting them.
-            observed = len(b.members) >= self.config.keep_features
-            if not observed and not b.predicted:
+            observed = len(b.members) >= b.keep_minimum(self.config)
+            if not observed and not b.articulated:
                 continue
             surface = np.concatenate([b.members.points_b, b.surface])
             bodies.append(

@@ -159,7 +159,7 @@ def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> n
     fewer than ``keep_features`` in view is looked for where the surface it has held is: a part
     whose first features turned out of view is recognised by where they were."""
     surface = body.members.points_b
-    if len(surface) < config.keep_features:
+    if len(surface) < body.keep_minimum(config):
         surface = np.concatenate([surface, body.surface])
     if len(surface) == 0:
         return np.zeros(len(points), bool)

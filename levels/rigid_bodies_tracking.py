@@ -40,9 +40,18 @@ class Body:
     fallbacks: int = 0
     predicted: bool = False
     """Whether level 3 predicted the body's pose at the last frame (a child in the tree)."""
+    articulated: bool = False
+    """Whether level 3 gave a prismatic or revolute joint with the static body at the last frame
+    (``BodyPrediction.generators``)."""
     joint_twist: np.ndarray | None = None
-    """The unit twist (6,) in camera0 of its joint with the static body, as level 3 last gave it
-    (``BodyPrediction.generators``): where to look for the part when it comes back."""
+    """The unit twist (6,) in camera0 of its joint with the static body, as level 3 last gave it:
+    where to look for the part when it comes back."""
+
+    def keep_minimum(self, config: RigidBodiesConfig) -> int:
+        """The features in view that keep the body measured: ``keep_features`` for a body whose
+        joint is known (its one degree of freedom needs few), else ``min_features`` (a body of
+        unknown motion that dwindles is more likely a spurious one than a part turning away)."""
+        return config.keep_features if self.articulated else config.min_features
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -98,7 +107,8 @@ def correct_body(
     """
     c, m = config, body.members
     body.predicted = prediction is not None and body.id in prediction.poses
-    if prediction is not None and body.id in prediction.generators:
+    body.articulated = prediction is not None and body.id in prediction.generators
+    if prediction is not None and body.articulated:
         body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
         # Nothing of the body in view: coasted along its joint when level 3 predicts it.
@@ -138,7 +148,7 @@ def correct_body(
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
     freed = m.keep(m.misses <= c.max_feature_misses)
-    body.low_frames = 0 if len(m) >= c.keep_features else body.low_frames + 1
+    body.low_frames = 0 if len(m) >= body.keep_minimum(c) else body.low_frames + 1
     return freed
 
 
