@@ -38,8 +38,6 @@ class Body:
     winner: str = "constant_velocity"
     low_frames: int = 0
     fallbacks: int = 0
-    predicted: bool = False
-    """Whether level 3 predicted the body's pose at the last frame (a child in the tree)."""
     articulated: bool = False
     """Whether level 3 gave a prismatic or revolute joint with the static body at the last frame
     (``BodyPrediction.generators``)."""
@@ -106,13 +104,12 @@ def correct_body(
         The ids of the members that left the body (outside the gate too long).
     """
     c, m = config, body.members
-    body.predicted = prediction is not None and body.id in prediction.poses
     body.articulated = prediction is not None and body.id in prediction.generators
     if prediction is not None and body.articulated:
         body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
         # Nothing of the body in view: coasted along its joint when level 3 predicts it.
-        if prediction is not None and body.predicted:
+        if prediction is not None and body.id in prediction.poses:
             body.est = body_ekf.predict_to_pose(
                 body.est,
                 prediction.poses[body.id],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from test_features_planes import Planes
 
+from omip_py.evaluation import axis_error_deg
 from omip_py.pipeline import Tracker
 from omip_py.synth.options import SynthOptions
 from omip_py.synth.render import Renderer
@@ -102,9 +103,7 @@ def test_a_door_dropping_open_keeps_one_body_through_the_motion():
     result = tracker.finish()
     joint = next(j for j in result.joints if j.in_tree)
     assert joint.type == "revolute"
-    axis_true = truth.joint_of("door").axis
-    angle = np.degrees(np.arccos(min(1.0, abs(float(np.dot(joint.axis, axis_true))))))
-    assert angle < 3.0
+    assert axis_error_deg(joint.axis, truth.joint_of("door").axis) < 3.0
 
 
 def test_a_door_dropping_past_edge_on_keeps_its_body_and_its_joint():
@@ -136,9 +135,7 @@ def test_a_door_dropping_past_edge_on_keeps_its_body_and_its_joint():
     result = tracker.finish()
     joint = next(j for j in result.joints if j.in_tree)
     assert joint.type == "revolute"
-    axis_true = truth.joint_of("door").axis
-    angle = np.degrees(np.arccos(min(1.0, abs(float(np.dot(joint.axis, axis_true))))))
-    assert angle < 3.0
+    assert axis_error_deg(joint.axis, truth.joint_of("door").axis) < 3.0
     assert abs(abs(joint.value) - np.radians(100.0)) < np.radians(6.0)
 
 

@@ -40,14 +40,14 @@ def test_the_shape_of_a_hidden_door_is_laid_over_new_features_at_its_angle():
     # The door was last seen at rest; new features (other points of its face, with 3 mm noise)
     # show it 40 degrees open. Its shape swung along its hinge lies over them there.
     rng = np.random.default_rng(1)
-    shape = _door_face(rng, 200)
+    shape = _door_face(rng, 3000)
     g = _revolute_twist([0.0, 0.0, 1.0], [0.0, 1.5, 0.0])
     seen = se3.transform_points(se3.exp(g * np.radians(40.0)), _door_face(rng, 30))
     seen += rng.normal(0.0, 0.003, seen.shape)
     q, spread = register_along_joint(g, shape, seen, truncate=0.1)
     assert abs(np.degrees(q) - 40.0) < 1.5
-    # within the shape's own sampling (200 points over 0.34 m^2: about 4 cm apart)
-    assert spread < 0.03
+    # the shape sampled about 1 cm apart: the spread is the points' noise and that spacing
+    assert spread < 0.01
 
 
 def test_a_drawer_front_is_found_along_its_slide_but_not_a_neighbour_beside_it():
