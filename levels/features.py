@@ -36,6 +36,7 @@ from omip_py.levels.features_allocation import (
     image_noise_sigma,
     noise_eigen,
 )
+from omip_py.levels.features_appearance import patch_weights, patches, similarity
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -62,6 +63,8 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("lk_window_px must be an odd number >= 3")
     if config.lk_pyramid_levels < 0 or config.fb_pyramid_levels < 0:
         problems.append("lk_pyramid_levels and fb_pyramid_levels must be >= 0")
+    if config.appearance_radius_px < 1 or not -1.0 <= config.appearance_min_similarity <= 1.0:
+        problems.append("appearance_radius_px must be >= 1, appearance_min_similarity in [-1, 1]")
     if config.max_jump_m <= 0 or config.fb_max_error_px <= 0:
         problems.append("max_jump_m and fb_max_error_px must be > 0")
     if not 0 < config.quality_level < 1:
@@ -99,6 +102,7 @@ class FeatureTracker:
             c.lk_epsilon,
         )
         self._next_id = 0
+        self._patch_weights = patch_weights(c.appearance_radius_px)
         warm_up_corners()
         warm_up_depth()
         self.reset()
@@ -111,6 +115,8 @@ class FeatureTracker:
         self._pixels = np.zeros((0, 2), np.float32)
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
+        side = 2 * self.config.appearance_radius_px + 1
+        self._templates = np.zeros((0, side * side), np.float32)
         self._evidence = np.zeros(0)
         self._residual_sigma = math.inf
         self._image_sigma: float | None = None
@@ -143,6 +149,7 @@ class FeatureTracker:
         else:
             keep, pixels, points, off = self._track(grey, frame, mask, prediction)
         ids = prev_ids[keep]
+        templates = self._templates[keep]
         ages = self._ages[keep] + 1
         evidence = self._motion_evidence(keep, off, ids, prediction)
         attention = self._attention_mask(mask, pixels[evidence >= c.attention_min_evidence])
@@ -160,13 +167,14 @@ class FeatureTracker:
         dense_keep |= _at(attention, pixels) > 0
         area = self._grid(mask.shape).cell_area(mask)
         dense_keep |= self._within_quota(mask, area, pixels)
-        ids, pixels, points, ages, off, evidence = (
+        ids, pixels, points, ages, off, evidence, templates = (
             ids[dense_keep],
             pixels[dense_keep],
             points[dense_keep],
             ages[dense_keep],
             off[dense_keep],
             evidence[dense_keep],
+            templates[dense_keep],
         )
 
         new_pixels, new_points = self._detect(
@@ -176,6 +184,9 @@ class FeatureTracker:
         self._next_id += new_ids.size
 
         ids = np.concatenate([ids, new_ids])
+        templates = np.concatenate(
+            [templates, patches(grey, new_pixels, c.appearance_radius_px)]
+        )
         pixels = np.concatenate([pixels, new_pixels]).astype(np.float32)
         points = np.concatenate([points, new_points])
         ages = np.concatenate([ages, np.zeros(new_ids.size, np.int64)])
@@ -187,6 +198,7 @@ class FeatureTracker:
         self._frames += 1
         self._shape = grey.shape
         self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
+        self._templates = templates
         self._evidence = np.concatenate([evidence, np.zeros(new_ids.size)])
         return FeatureSet(
             frame_index=frame.index,
@@ -272,7 +284,9 @@ class FeatureTracker:
         Three LK calls at most: forward from the guesses (every feature), forward without them
         (the features found outside their gate or rejected), and one backward check of every
         surviving track, seeded at its previous position (mirroring the forward guess) and
-        therefore short (``fb_pyramid_levels``).
+        therefore short (``fb_pyramid_levels``). A survivor whose patch no longer looks like its
+        patch at detection has slid over its surface and is dropped
+        (``appearance_min_similarity``).
 
         Returns:
             keep: (N,) bool over the previous features; and for the kept ones their pixels
@@ -349,6 +363,11 @@ class FeatureTracker:
             )
             ok_back &= np.linalg.norm(back - start[cand], axis=1) <= c.fb_max_error_px
             candidate[cand[~ok_back]] = False
+        cand = np.flatnonzero(candidate)
+        if cand.size and c.appearance_min_similarity > -1.0:
+            now = patches(grey, found[cand], c.appearance_radius_px)
+            alike = similarity(now, self._templates[cand], self._patch_weights)
+            candidate[cand[alike < c.appearance_min_similarity]] = False
         return candidate, found[candidate], points[candidate], off[candidate]
 
     def _corner_floors(self, grey: np.ndarray) -> tuple[float, float, float]:

@@ -156,6 +156,14 @@ class FeaturesConfig:
     residual_floor: float = 10.0
     """The residual threshold is never below this (grey levels), so that noise-free frames, whose
     median residual is 0, do not reject good tracks."""
+    appearance_min_similarity: float = 0.5
+    """A track whose patch now correlates with its patch at detection by less than this (a
+    Gaussian-weighted zero-mean normalised cross-correlation, ``features_appearance``) has slid
+    over its surface and is dropped: frame-to-frame LK follows the moiré of aliased fine texture
+    or a repetitive pattern, every step a good match, and a band of such features moves together
+    like a body. -1 turns the test off."""
+    appearance_radius_px: int = 7
+    """Half side of the compared patches (7 -> 15x15, the LK window)."""
     gate_sigma: float = 3.0
     """Gate of a prediction: this many standard deviations of the projected prediction covariance
     (plus pixel noise); a feature found outside it is re-tracked without the prediction."""
