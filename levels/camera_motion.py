@@ -101,7 +101,7 @@ def estimate_camera_pose(
         weight = np.ones(len(P)) if prior is None else prior
         if (inliers.sum() >= max(3, min_inliers)
                 and weight[inliers].sum() >= predicted_share * weight.sum()):
-            skip_ransac_draws(rng, len(P), iterations)
+            skip_ransac_draws(rng, len(P), iterations, weighted=prior is not None)
             fit = refine_consensus(P, Q, predicted, inliers, thr2)
     if fit is None:
         fit = ransac_rigid(points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng,

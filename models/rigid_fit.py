@@ -91,25 +91,44 @@ class RansacResult:
         return int(self.inliers.sum())
 
 
-def _draws(rng: np.random.Generator, n: int, iterations: int) -> np.ndarray:
+def _draws(rng: np.random.Generator, n: int, iterations: int, weighted: bool) -> np.ndarray:
     """The random numbers of RANSAC's samples of n points: a key per point and sample when n is
-    small (ranked: distinct points), else 3 indices per sample (duplicates rejected later)."""
+    small (ranked: distinct points), else 3 per sample (duplicates rejected later): indices,
+    or uniform numbers that the weights' cumulative sum turns into indices."""
     if n <= 64:
         return rng.random((iterations, n))
+    if weighted:
+        return rng.random((iterations, 3))
     return rng.integers(0, n, size=(iterations, 3))
 
 
-def _samples(rng: np.random.Generator, n: int, iterations: int) -> np.ndarray:
-    """RANSAC's 3-point samples (iterations, 3) of n points."""
-    draws = _draws(rng, n, iterations)
-    return np.argsort(draws, axis=1)[:, :3] if n <= 64 else draws
+def _samples(
+    rng: np.random.Generator, n: int, iterations: int, weights: np.ndarray | None = None
+) -> np.ndarray:
+    """RANSAC's 3-point samples (iterations, 3) of n points, each point drawn with probability
+    in proportion to its weight (N,) when given (without replacement for n <= 64: Efraimidis
+    and Spirakis's keys, the smallest -ln(u) / w; with replacement above)."""
+    draws = _draws(rng, n, iterations, weights is not None)
+    if weights is None:
+        return np.argsort(draws, axis=1)[:, :3] if n <= 64 else draws
+    w = np.maximum(np.asarray(weights, float), 0.0)
+    if not w.sum() > 0:
+        w = np.ones(n)
+    if n <= 64:
+        with np.errstate(divide="ignore"):
+            keys = -np.log(np.maximum(draws, 1e-300)) / w[None, :]
+        return np.argsort(keys, axis=1)[:, :3]
+    cdf = np.cumsum(w)
+    return np.minimum(np.searchsorted(cdf, draws * cdf[-1], side="right"), n - 1)
 
 
-def skip_ransac_draws(rng: np.random.Generator, n: int, iterations: int) -> None:
+def skip_ransac_draws(
+    rng: np.random.Generator, n: int, iterations: int, weighted: bool = False
+) -> None:
     """Advance ``rng`` by the draws ``ransac_rigid`` makes for n points and ``iterations``
-    samples, without fitting."""
+    samples (``weighted``: with ``weights``), without fitting."""
     if n >= 3:
-        _draws(rng, n, iterations)
+        _draws(rng, n, iterations, weighted)
 
 
 def ransac_rigid(
@@ -135,7 +154,10 @@ def ransac_rigid(
         scale: optional per-correspondence factor (N,) of the threshold (e.g. each point's noise
             std, with ``threshold`` then in standard deviations).
         weights: optional support (N,) each correspondence lends the sample it agrees with
-            (default 1 each: the consensus is the largest inlier count).
+            (default 1 each: the consensus is the largest inlier count); samples are then drawn
+            in proportion to it too, so that a minority of correspondences holding most of the
+            support (the static view behind a finely textured part) is sampled as often as it
+            weighs.
 
     Returns:
         The best transform, its inliers and their rms residual.
@@ -145,7 +167,7 @@ def ransac_rigid(
     n = len(P)
     if n < 3:
         return RansacResult(np.eye(4), np.zeros(n, bool), float("inf"))
-    idx = _samples(rng, n, iterations)
+    idx = _samples(rng, n, iterations, weights)
     sp = P[idx]
     centred = sp - sp.mean(axis=1, keepdims=True)
     spread = np.linalg.svd(centred, compute_uv=False)[:, 1]

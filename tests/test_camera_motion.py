@@ -47,6 +47,21 @@ def test_a_part_holding_most_features_does_not_carry_the_camera():
     assert moved > 0.03
 
 
+def test_the_view_wins_whatever_the_ransac_seed():
+    # 30 wall features against 200 on the front: drawn uniformly, an all-wall sample turns up in
+    # fewer than half of the runs of 200 draws, and the camera then follows the drawer (26 of 40
+    # seeds); drawn by their share of the view, every run finds the wall.
+    rng = np.random.default_rng(3)
+    wall, front = _scene(rng)
+    T_true = se3.exp(np.array([0.0, 0.01, 0.0, 0.02, 0.0, 0.01]))
+    for seed in range(20):
+        noise = np.random.default_rng(100 + seed)
+        fit = _estimate(wall, front, T_true, 0.05, 0.1, noise, gen=np.random.default_rng(seed))
+        assert fit is not None
+        moved, turned = se3.pose_error(fit.T, T_true)
+        assert moved < 0.005 and np.degrees(turned) < 0.3, (seed, moved, np.degrees(turned))
+
+
 def test_every_occupied_cell_of_the_view_weighs_one():
     rng = np.random.default_rng(5)
     wall, front = _scene(rng)

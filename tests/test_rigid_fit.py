@@ -61,3 +61,18 @@ def test_ransac_per_point_scale_tightens_the_gate_for_precise_points():
     tight = ransac_rigid(P, Q, 3.0, 50, np.random.default_rng(0), scale=np.full(len(P), 0.001))
     assert loose.inliers[:20].all()
     assert not tight.inliers[:20].any() and tight.inliers[20:].all()
+
+
+def test_weighted_ransac_draws_points_by_their_weight():
+    from omip_py.models.rigid_fit import _samples
+
+    for n in (40, 200):  # keys without replacement, and a cumulative sum with replacement
+        weights = np.ones(n)
+        weights[:10] = 20.0  # 10 points hold 200 of the n + 190 weight
+        idx = _samples(np.random.default_rng(0), n, 4000, weights)
+        share = np.isin(idx, np.arange(10)).mean()
+        expected = 200.0 / (n + 190.0)
+        # without replacement the heavy points' share is somewhat lower than their weight
+        assert expected - 0.05 < share <= expected + 0.02, (n, share, expected)
+        uniform = _samples(np.random.default_rng(0), n, 4000)
+        assert abs(np.isin(uniform, np.arange(10)).mean() - 10 / n) < 0.02
