@@ -349,8 +349,10 @@ class JointLevel:
                 scores[name] -= top
         pair.last_stamp = bodies.stamp
         pair.last_frame = bodies.frame_index
-        pair.probabilities = self._posterior(pair, pair.scores, m)
-        pair.history_probabilities = self._posterior(pair, pair.history_scores, m)
+        # both posteriors weigh the same evidence: the eligibilities are taken once
+        eligible = (self._eligible(pair, "prismatic", m), self._eligible(pair, "revolute", m))
+        pair.probabilities = self._posterior(pair.scores, eligible)
+        pair.history_probabilities = self._posterior(pair.history_scores, eligible)
         pair.type = max(JOINT_TYPES, key=lambda n: pair.probabilities[n])
 
     def _eligible(self, pair: _Pair, name: str, m: Measurement) -> bool:
@@ -399,13 +401,15 @@ class JointLevel:
         return pair.arc[1]
 
     def _posterior(
-        self, pair: _Pair, scores: dict[str, float], m: Measurement
+        self, scores: dict[str, float], eligible: tuple[bool, bool]
     ) -> dict[str, float]:
+        """Model probabilities from their scores; ``eligible``: whether the prismatic and the
+        revolute joint's observed ranges are clear of the noise (``_eligible``)."""
         eff = dict(scores)
         margin = self.config.ineligible_margin_nats
-        if not self._eligible(pair, "prismatic", m):
+        if not eligible[0]:
             eff["prismatic"] = min(eff["prismatic"], eff["rigid"] - margin)
-        if not self._eligible(pair, "revolute", m):
+        if not eligible[1]:
             simpler = max(eff["rigid"], eff["prismatic"])
             eff["revolute"] = min(eff["revolute"], simpler - margin)
         top = max(eff.values())

@@ -149,8 +149,9 @@ class RigidBodyLevel:
         C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
         self._history.add(k, ids, z, C)
         self._stamps[k] = stamp
+        held = set(self._history.frames)
         for f in list(self._stamps):
-            if f not in self._history.frames:
+            if f not in held:
                 del self._stamps[f]
 
         if self._frame is None:

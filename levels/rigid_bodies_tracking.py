@@ -190,9 +190,9 @@ def select_hypothesis(
         r, d2, S = body_ekf.innovations(h, points_b, z, C, noise)
         if S_ref is None:
             S_ref = S
-        d2_ref = np.einsum("ni,ni->n", r, np.linalg.solve(S_ref, r[..., None])[..., 0])
+        d2_ref = d2 if S is S_ref else body_ekf.mahalanobis(r, S_ref)
         inl = d2_ref < c.gate_chi2
-        loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + np.linalg.slogdet(S)[1].sum())
+        loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + body_ekf.log_det(S))
         scored.append((int(inl.sum()), loglik, name, h, inl))
     best_count = max(s[0] for s in scored)
     tie = c.hypothesis_tie_fraction * len(points_b)

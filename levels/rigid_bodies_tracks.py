@@ -32,6 +32,7 @@ class FeatureHistory:
         self._slot_id = np.zeros(0, np.int64)
         self._written = np.zeros(0, np.int64)
         self._slot_of: dict[int, int] = {}
+        self._held: list[int] = []
 
     @property
     def capacity(self) -> int:
@@ -63,6 +64,7 @@ class FeatureHistory:
         self._written[slots] = self._count
         self._frame_of[row] = frame
         self._count += 1
+        self._held = [int(f) for f in self._frame_of[self._rows()].tolist()]
 
     def _grow(self, at_least: int) -> None:
         extra = max(at_least, self.capacity, 64)
@@ -80,7 +82,16 @@ class FeatureHistory:
     @property
     def frames(self) -> list[int]:
         """Frame indices held, oldest first."""
-        return [int(f) for f in self._frame_of[self._rows()].tolist()]
+        return list(self._held)
+
+    def _slots(self, ids: np.ndarray) -> np.ndarray:
+        """Slot (M,) of each feature id (M,), -1 for a feature held in no slot."""
+        if ids.size == 0 or self._slot_id.size == 0:
+            return np.full(ids.size, -1, np.int64)
+        order = np.argsort(self._slot_id, kind="stable")
+        held = self._slot_id[order]
+        pos = np.minimum(np.searchsorted(held, ids), held.size - 1)
+        return np.where(held[pos] == ids, order[pos], -1)
 
     def tracks(
         self, ids: np.ndarray, frames: list[int] | None = None
@@ -100,9 +111,12 @@ class FeatureHistory:
         if frames is not None:
             wanted = set(frames)
             rows = rows[[int(f) in wanted for f in self._frame_of[rows].tolist()]]
-        slots = np.array([self._slot_of.get(int(i), -1) for i in ids.tolist()], np.int64)
+        slots = self._slots(ids)
         known = slots >= 0
-        frames_held = [int(f) for f in self._frame_of[rows].tolist()]
+        if frames is None:
+            frames_held = list(self._held)
+        else:
+            frames_held = [int(f) for f in self._frame_of[rows].tolist()]
         if known.all():
             # every feature has a slot (the usual case): one gather each, no fill beforehand
             grid = np.ix_(rows, slots)
@@ -190,9 +204,9 @@ def window_chi2(
 
     With q_w the track mapped into the body frame and A_w = R_w^T S_w^-1 R_w, the chi-square of a
     window is sum (q_w - mean q)^T A_w (q_w - mean q); its three sums (of A_w, A_w q_w and
-    q_w^T A_w q_w) and the sum of q_w are suffix sums over the frames, so every window length
-    costs one gather. The body coordinates are taken relative to the last frame's, which keeps
-    the expanded sum free of cancellation.
+    q_w^T A_w q_w) and the sum of q_w are accumulated over each track's own window, from the last
+    frame back (one compiled pass over the tracks). The body coordinates are taken relative to
+    the last frame's, which keeps the expanded sum free of cancellation.
 
     Args:
         poses: the body's T_c0_b (W, 4, 4) over the longest window.
@@ -203,35 +217,79 @@ def window_chi2(
     Returns:
         chi-square (M,) with 3(L-1) degrees of freedom for a feature of that body.
     """
-    R = poses[:, :3, :3]
-    t = poses[:, :3, 3]
-    W, M = points.shape[:2]
-    if np.array_equal(poses, np.broadcast_to(_EYE4, poses.shape)):
-        # The static body: the body frame is camera0. The products below with the identity
-        # give these very numbers, laid out as they lay them (einsum's sums follow the layout).
-        q = points - points[-1]
-        A = np.swapaxes(np.swapaxes(info, 1, 2).reshape(W, 3, M, 3), 1, 2)
-    else:
-        q = np.matmul(points - t[:, None, :], R)  # R^T (p - t), row vectors
-        q = q - q[-1]
-        # A_w = R_w^T S_w^-1 R_w for every track at once: two batched (W) products, R shared by
-        # the tracks of a frame
-        B = np.matmul(info.reshape(W, M * 3, 3), R).reshape(W, M, 3, 3)
-        B = np.swapaxes(B, 1, 2).reshape(W, 3, M * 3)
-        A = np.swapaxes(np.matmul(np.swapaxes(R, 1, 2), B).reshape(W, 3, M, 3), 1, 2)
-    Aq = np.einsum("wmij,wmj->wmi", A, q)
-    qAq = np.einsum("wmi,wmi->wm", q, Aq)
-    last = np.asarray(lengths, np.int64) - 1
-    cols = np.arange(points.shape[1])
-
-    def suffix(x: np.ndarray) -> np.ndarray:
-        return np.cumsum(x[::-1], axis=0)[last, cols]
-
-    n = np.asarray(lengths, float)
-    q_mean = suffix(q) / n[:, None]
-    sum_A, sum_Aq, sum_qAq = suffix(A), suffix(Aq), suffix(qAq)
-    return (
-        sum_qAq
-        - 2.0 * np.einsum("mi,mi->m", q_mean, sum_Aq)
-        + np.einsum("mi,mij,mj->m", q_mean, sum_A, q_mean)
+    poses = np.ascontiguousarray(poses, dtype=float)
+    static = bool(np.array_equal(poses, np.broadcast_to(_EYE4, poses.shape)))
+    out = np.empty(points.shape[1])
+    _window_chi2(
+        np.ascontiguousarray(poses[:, :3, :3]),
+        np.ascontiguousarray(poses[:, :3, 3]),
+        static,
+        np.ascontiguousarray(points, dtype=float),
+        np.ascontiguousarray(info, dtype=float),
+        np.ascontiguousarray(lengths, dtype=np.int64),
+        out,
     )
+    return out
+
+
+@compiled()
+def _window_chi2(
+    R: np.ndarray, t: np.ndarray, static: bool, points: np.ndarray, info: np.ndarray,
+    lengths: np.ndarray, out: np.ndarray,
+) -> None:
+    """``window_chi2`` into ``out`` (M,); ``static``: every pose is the identity (the body frame
+    is camera0)."""
+    W, M = points.shape[0], points.shape[1]
+    q = np.empty(3)
+    last = np.empty(3)
+    d = np.empty(3)
+    A = np.empty((3, 3))
+    B = np.empty((3, 3))
+    Aq = np.empty(3)
+    sq = np.empty(3)
+    sA = np.empty((3, 3))
+    sAq = np.empty(3)
+    for m in range(M):
+        n = lengths[m]
+        sq[:] = 0.0
+        sA[:, :] = 0.0
+        sAq[:] = 0.0
+        sqAq = 0.0
+        for k in range(n):
+            w = W - 1 - k
+            # the body coordinates R^T (p - t), relative to the last frame's
+            for i in range(3):
+                d[i] = points[w, m, i] - t[w, i] if not static else points[w, m, i]
+            for i in range(3):
+                q[i] = d[i] if static else d[0] * R[w, 0, i] + d[1] * R[w, 1, i] + d[2] * R[w, 2, i]
+            if k == 0:
+                last[:] = q
+            for i in range(3):
+                q[i] -= last[i]
+            if static:
+                A[:, :] = info[w, m]
+            else:
+                for i in range(3):
+                    for j in range(3):
+                        B[i, j] = (info[w, m, i, 0] * R[w, 0, j] + info[w, m, i, 1] * R[w, 1, j]
+                                   + info[w, m, i, 2] * R[w, 2, j])
+                for i in range(3):
+                    for j in range(3):
+                        A[i, j] = R[w, 0, i] * B[0, j] + R[w, 1, i] * B[1, j] + R[w, 2, i] * B[2, j]
+            qAq = 0.0
+            for i in range(3):
+                Aq[i] = A[i, 0] * q[0] + A[i, 1] * q[1] + A[i, 2] * q[2]
+                qAq += q[i] * Aq[i]
+            for i in range(3):
+                sq[i] += q[i]
+                sAq[i] += Aq[i]
+                for j in range(3):
+                    sA[i, j] += A[i, j]
+            sqAq += qAq
+        chi = sqAq
+        for i in range(3):
+            mi = sq[i] / n
+            chi -= 2.0 * mi * sAq[i]
+            for j in range(3):
+                chi += mi * sA[i, j] * (sq[j] / n)
+        out[m] = chi

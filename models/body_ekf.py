@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from omip_py.compiled import compiled
 from omip_py.models import se3
 
 __all__ = [
@@ -42,6 +43,8 @@ __all__ = [
     "predict_to_pose",
     "feature_jacobians",
     "innovations",
+    "mahalanobis",
+    "log_det",
     "update",
     "centred_covariance",
 ]
@@ -194,12 +197,6 @@ def feature_jacobians(points_b: np.ndarray) -> np.ndarray:
     return H
 
 
-def _body_frame_noise(pose: np.ndarray, cov_c0: np.ndarray, noise: MotionNoise) -> np.ndarray:
-    R = pose[:3, :3]
-    Rb = R.T @ cov_c0 @ R
-    return Rb + np.eye(3) * noise.model_std_m**2
-
-
 def innovations(
     est: BodyEstimate,
     points_b: np.ndarray,
@@ -220,15 +217,147 @@ def innovations(
         residuals (N, 3) in camera0, squared Mahalanobis distances (N,), and the innovation
         covariances (N, 3, 3) in camera0.
     """
-    R = est.pose[:3, :3]
-    pred = se3.transform_points(est.pose, points_b)
-    r = z_c0 - pred
-    H = feature_jacobians(points_b)
-    S_b = H @ est.cov[:6, :6] @ H.transpose(0, 2, 1) + _body_frame_noise(est.pose, cov_c0, noise)
-    r_b = r @ R
-    d2 = np.einsum("ni,ni->n", r_b, np.linalg.solve(S_b, r_b[..., None])[..., 0])
-    S = R @ S_b @ R.T
+    n = len(points_b)
+    r, d2, S = np.empty((n, 3)), np.empty(n), np.empty((n, 3, 3))
+    _innovations(
+        np.ascontiguousarray(est.pose, dtype=float),
+        np.ascontiguousarray(est.cov[:6, :6], dtype=float),
+        np.ascontiguousarray(points_b, dtype=float).reshape(-1, 3),
+        np.ascontiguousarray(z_c0, dtype=float).reshape(-1, 3),
+        np.ascontiguousarray(cov_c0, dtype=float).reshape(-1, 3, 3),
+        noise.model_std_m**2,
+        r, d2, S,
+    )
     return r, d2, S
+
+
+@compiled()
+def _jacobian(p: np.ndarray, H: np.ndarray) -> None:
+    """H (3, 6) = [-[p]x, I] (``feature_jacobians`` of one feature)."""
+    H[:, :] = 0.0
+    H[0, 1], H[0, 2] = p[2], -p[1]
+    H[1, 0], H[1, 2] = -p[2], p[0]
+    H[2, 0], H[2, 1] = p[1], -p[0]
+    H[0, 3] = H[1, 4] = H[2, 5] = 1.0
+
+
+@compiled()
+def _body_frame_residual(
+    T: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray, r_b: np.ndarray
+) -> None:
+    """r (3,) = z - T p (camera0) and r_b (3,) = R^T r (body frame)."""
+    for i in range(3):
+        r[i] = z[i] - (p[0] * T[i, 0] + p[1] * T[i, 1] + p[2] * T[i, 2] + T[i, 3])
+    for j in range(3):
+        r_b[j] = r[0] * T[0, j] + r[1] * T[1, j] + r[2] * T[2, j]
+
+
+@compiled()
+def _body_frame_noise3(T: np.ndarray, C: np.ndarray, model_var: float, out: np.ndarray) -> None:
+    """out (3, 3) = R^T C R + model_var I: a feature's noise in the body frame, the model term
+    added."""
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += T[k, i] * (C[k, 0] * T[0, j] + C[k, 1] * T[1, j] + C[k, 2] * T[2, j])
+            out[i, j] = acc
+        out[i, i] += model_var
+
+
+@compiled()
+def _inverse3(S: np.ndarray, out: np.ndarray) -> None:
+    """out = S^-1 (3, 3) by cofactors."""
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 0], S[1, 1], S[1, 2]
+    g, h, i = S[2, 0], S[2, 1], S[2, 2]
+    c00, c01, c02 = e * i - f * h, c * h - b * i, b * f - c * e
+    c10, c11, c12 = f * g - d * i, a * i - c * g, c * d - a * f
+    c20, c21, c22 = d * h - e * g, b * g - a * h, a * e - b * d
+    det = a * c00 + b * c10 + c * c20
+    out[0, 0], out[0, 1], out[0, 2] = c00 / det, c01 / det, c02 / det
+    out[1, 0], out[1, 1], out[1, 2] = c10 / det, c11 / det, c12 / det
+    out[2, 0], out[2, 1], out[2, 2] = c20 / det, c21 / det, c22 / det
+
+
+@compiled()
+def _quadratic3(A: np.ndarray, x: np.ndarray) -> float:
+    """x^T A x for A (3, 3) and x (3,)."""
+    acc = 0.0
+    for i in range(3):
+        acc += x[i] * (A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2])
+    return acc
+
+
+@compiled()
+def _innovations(
+    T: np.ndarray, P: np.ndarray, points_b: np.ndarray, z: np.ndarray, C: np.ndarray,
+    model_var: float, r: np.ndarray, d2: np.ndarray, S: np.ndarray,
+) -> None:
+    """``innovations`` into r (N, 3), d2 (N,) and S (N, 3, 3); T the pose (4, 4), P its (6, 6)
+    covariance."""
+    H = np.empty((3, 6))
+    HP = np.empty((3, 6))
+    S_b = np.empty((3, 3))
+    W = np.empty((3, 3))
+    r_b = np.empty(3)
+    for n in range(points_b.shape[0]):
+        _jacobian(points_b[n], H)
+        _body_frame_residual(T, points_b[n], z[n], r[n], r_b)
+        _body_frame_noise3(T, C[n], model_var, S_b)
+        for i in range(3):
+            for j in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += H[i, k] * P[k, j]
+                HP[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(6):
+                    acc += HP[i, k] * H[j, k]
+                S_b[i, j] += acc
+        _inverse3(S_b, W)
+        d2[n] = _quadratic3(W, r_b)
+        # S = R S_b R^T
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += T[i, k] * (S_b[k, 0] * T[j, 0] + S_b[k, 1] * T[j, 1]
+                                      + S_b[k, 2] * T[j, 2])
+                S[n, i, j] = acc
+
+
+def mahalanobis(r: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distances (N,) of residuals r (N, 3) with covariances S (N, 3, 3)."""
+    out = np.empty(len(r))
+    _mahalanobis(np.ascontiguousarray(r, dtype=float), np.ascontiguousarray(S, dtype=float), out)
+    return out
+
+
+@compiled()
+def _mahalanobis(r: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
+    W = np.empty((3, 3))
+    for n in range(r.shape[0]):
+        _inverse3(S[n], W)
+        out[n] = _quadratic3(W, r[n])
+
+
+def log_det(S: np.ndarray) -> float:
+    """Sum of log det over a stack S (N, 3, 3) of covariances."""
+    return float(_log_det(np.ascontiguousarray(S, dtype=float)))
+
+
+@compiled()
+def _log_det(S: np.ndarray) -> float:
+    acc = 0.0
+    for n in range(S.shape[0]):
+        a, b, c = S[n, 0, 0], S[n, 0, 1], S[n, 0, 2]
+        d, e, f = S[n, 1, 0], S[n, 1, 1], S[n, 1, 2]
+        g, h, i = S[n, 2, 0], S[n, 2, 1], S[n, 2, 2]
+        acc += np.log(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+    return acc
 
 
 def update(
@@ -255,24 +384,22 @@ def update(
     n = len(points_b)
     if n == 0:
         return est
-    H = feature_jacobians(points_b)
     scale = min(1.0, noise.max_independent / n)
     info_prior = np.linalg.inv(est.cov)
+    p_b = np.ascontiguousarray(points_b, dtype=float).reshape(-1, 3)
+    z = np.ascontiguousarray(z_c0, dtype=float).reshape(-1, 3)
+    C = np.ascontiguousarray(cov_c0, dtype=float).reshape(-1, 3, 3)
+    J, g = np.empty((6, 6)), np.empty(6)
     delta: np.ndarray = np.zeros(12)
     for _ in range(iterations):
         pose = est.pose @ se3.exp(delta[:6])
-        W = np.linalg.inv(_body_frame_noise(pose, cov_c0, noise))
-        r_b = (z_c0 - se3.transform_points(pose, points_b)) @ pose[:3, :3]
-        if noise.huber_sigma > 0:
-            # Huber weights: a feature that drifts off the body (a neighbouring part moving almost
-            # alike, a slipping track) pulls with a bounded force until the gate drops it.
-            d = np.sqrt((r_b[:, None, :] @ W @ r_b[..., None])[:, 0, 0])
-            w = np.minimum(1.0, noise.huber_sigma / np.maximum(d, 1e-12))
-            W = W * w[:, None, None]
-        W = W * scale
-        HtW = H.transpose(0, 2, 1) @ W
-        J = (HtW @ H).sum(axis=0)
-        g = (HtW @ r_b[..., None]).sum(axis=0)[:, 0]
+        # Huber weights (huber_sigma > 0): a feature that drifts off the body (a neighbouring
+        # part moving almost alike, a slipping track) pulls with a bounded force until the gate
+        # drops it.
+        _normal_equations(
+            np.ascontiguousarray(pose), p_b, z, C, noise.model_std_m**2, noise.huber_sigma,
+            scale, J, g,
+        )
         info = info_prior.copy()
         info[:6, :6] += J
         rhs = np.zeros(12)
@@ -282,3 +409,36 @@ def update(
     cov = 0.5 * (cov + cov.T)
     pose = est.pose @ se3.exp(delta[:6])
     return BodyEstimate(pose, est.twist + delta[6:], cov)
+
+
+@compiled()
+def _normal_equations(
+    T: np.ndarray, points_b: np.ndarray, z: np.ndarray, C: np.ndarray, model_var: float,
+    huber_sigma: float, scale: float, J: np.ndarray, g: np.ndarray,
+) -> None:
+    """The update's Gauss-Newton system at pose T (4, 4): J (6, 6) = sum H^T W H and g (6,) =
+    sum H^T W r_b over the features, W the inverse body-frame noise, Huber-weighted."""
+    H = np.empty((3, 6))
+    HtW = np.empty((6, 3))
+    S_b = np.empty((3, 3))
+    W = np.empty((3, 3))
+    r = np.empty(3)
+    r_b = np.empty(3)
+    J[:, :] = 0.0
+    g[:] = 0.0
+    for n in range(points_b.shape[0]):
+        _jacobian(points_b[n], H)
+        _body_frame_residual(T, points_b[n], z[n], r, r_b)
+        _body_frame_noise3(T, C[n], model_var, S_b)
+        _inverse3(S_b, W)
+        w = scale
+        if huber_sigma > 0:
+            d = np.sqrt(_quadratic3(W, r_b))
+            w = min(1.0, huber_sigma / max(d, 1e-12)) * scale
+        for i in range(6):
+            for j in range(3):
+                HtW[i, j] = w * (H[0, i] * W[0, j] + H[1, i] * W[1, j] + H[2, i] * W[2, j])
+        for i in range(6):
+            for j in range(6):
+                J[i, j] += HtW[i, 0] * H[0, j] + HtW[i, 1] * H[1, j] + HtW[i, 2] * H[2, j]
+            g[i] += HtW[i, 0] * r_b[0] + HtW[i, 1] * r_b[1] + HtW[i, 2] * r_b[2]

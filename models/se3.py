@@ -19,6 +19,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from omip_py.compiled import compiled
+
 __all__ = [
     "exp",
     "log",
@@ -135,11 +137,7 @@ def _orthonormal(T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=float)
     R = T[:3, :3]
     # most poses are orthonormal to round-off already: the SVD only where they have drifted
-    drift = R.T @ R
-    drift[0, 0] -= 1.0
-    drift[1, 1] -= 1.0
-    drift[2, 2] -= 1.0
-    if np.abs(drift).max() < _ORTHONORMAL_TOL and np.linalg.det(R) > 0:
+    if _is_rotation(R, _ORTHONORMAL_TOL):
         return T
     U, _, Vt = np.linalg.svd(R)
     R = U @ Vt
@@ -150,3 +148,20 @@ def _orthonormal(T: np.ndarray) -> np.ndarray:
     out[:3, :3] = R
     out[:3, 3] = T[:3, 3]
     return out
+
+
+@compiled()
+def _is_rotation(R: np.ndarray, tol: float) -> bool:
+    """Whether R (3, 3) is orthonormal (every entry of R^T R within ``tol`` of the identity's)
+    and proper (positive determinant)."""
+    for i in range(3):
+        for j in range(3):
+            d = R[0, i] * R[0, j] + R[1, i] * R[1, j] + R[2, i] * R[2, j]
+            if i == j:
+                d -= 1.0
+            if not abs(d) < tol:
+                return False
+    det = (R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+           - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+           + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))
+    return det > 0
