@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from omip_py.compiled import compiled
 from omip_py.levels.features_gftt import good_features, window_min_eigen
 
 __all__ = ["Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen"]
@@ -83,12 +84,16 @@ class Grid:
         return self.rows * self.columns
 
     def cell_area(self, mask: np.ndarray) -> np.ndarray:
-        """Pixels (n_cells,) float32 of ``mask`` (H, W, non-zero = counted) in each cell (from
-        the integral image: four look-ups a cell)."""
-        ii = cv2.integral((mask > 0).view(np.uint8))
-        S = ii[np.ix_(self._edges(self.height, self.rows), self._edges(self.width, self.columns))]
-        area = S[1:, 1:] - S[:-1, 1:] - S[1:, :-1] + S[:-1, :-1]
-        return area.reshape(-1).astype(np.float32)
+        """Pixels (n_cells,) float32 of ``mask`` (H, W, non-zero = counted) in each cell (one
+        compiled pass of row-segment counts)."""
+        counts = np.empty((self.rows, self.columns), np.int64)
+        _cell_counts(
+            np.ascontiguousarray(mask),
+            self._edges(self.height, self.rows),
+            self._edges(self.width, self.columns),
+            counts,
+        )
+        return counts.reshape(-1).astype(np.float32)
 
     @staticmethod
     def _edges(size: int, cells: int) -> np.ndarray:
@@ -103,6 +108,27 @@ class Grid:
         cols = self._edges(self.width, self.columns)
         by_row = op.reduceat(values, rows[:-1], axis=0)
         return op.reduceat(by_row, cols[:-1], axis=1).reshape(-1)
+
+
+@compiled()
+def _cell_counts(
+    mask: np.ndarray, row_edges: np.ndarray, col_edges: np.ndarray, counts: np.ndarray
+) -> None:
+    """counts[i, j] = the non-zero pixels of ``mask`` in cell (i, j) of the edges given: column
+    counts over each band of rows, then summed over each cell's columns."""
+    w = mask.shape[1]
+    column = np.zeros(w, np.int64)
+    for i in range(row_edges.size - 1):
+        column[:] = 0
+        for y in range(row_edges[i], row_edges[i + 1]):
+            line = mask[y]
+            for x in range(w):
+                column[x] += line[x] != 0
+        for j in range(col_edges.size - 1):
+            n = 0
+            for x in range(col_edges[j], col_edges[j + 1]):
+                n += column[x]
+            counts[i, j] = n
 
 
 def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:

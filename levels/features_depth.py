@@ -154,8 +154,17 @@ def _in_range(depth: np.ndarray, lo: np.float32, hi: np.float32, z: np.ndarray) 
 def _fill(
     z: np.ndarray, grown: np.ndarray, depth: np.ndarray, lo: np.float32, hi: np.float32
 ) -> None:
-    """Pixels of ``depth`` out of range take ``grown`` (in place in z)."""
+    """Pixels of ``depth`` out of range take ``grown`` (in place in z, which ``_in_range`` made:
+    the depth where in range, else 0)."""
     h, w = z.shape
+    nil = np.float32(0.0)
+    if lo > nil:
+        # z is positive exactly where the depth is in range: a select the loop vectorises
+        for y in range(h):
+            zy, gy = z[y], grown[y]
+            for x in range(w):
+                zy[x] = zy[x] if zy[x] > nil else gy[x]
+        return
     for y in range(h):
         d, zy, gy = depth[y], z[y], grown[y]
         for x in range(w):
