@@ -36,6 +36,7 @@ from omip_py.levels.features_allocation import (
     image_noise_sigma,
     noise_eigen,
 )
+from omip_py.levels.features_allocation import warm_up as warm_up_cells
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -100,6 +101,7 @@ class FeatureTracker:
         )
         self._next_id = 0
         warm_up_corners()
+        warm_up_cells()
         warm_up_depth()
         self.reset()
 

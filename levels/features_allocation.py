@@ -22,7 +22,10 @@ import numpy as np
 from omip_py.compiled import compiled
 from omip_py.levels.features_gftt import good_features, window_min_eigen
 
-__all__ = ["Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen"]
+__all__ = [
+    "Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen",
+    "warm_up",
+]
 
 #: Largest ``cv2.cornerMinEigenVal`` (Sobel 3) of pure Gaussian grey-level noise of unit sigma
 #: over a 640x480 image, per block size: 3.4e-5 at 5 pixels, 1.9e-5 at 15; measured, it scales
@@ -259,3 +262,8 @@ def allocate(
     order, level = order[keep], level[keep]
     # Equal levels (cells of equal quota): the least dense, then the strongest candidate first.
     return order[np.lexsort((order, priority[order], level))][:budget]
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled pass now rather than on the first frame."""
+    Grid(4, 4, 2, 2).cell_area(np.zeros((4, 4), np.uint8))

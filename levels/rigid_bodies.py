@@ -59,6 +59,7 @@ from omip_py.levels.rigid_bodies_tracking import (
     reset_covariance,
 )
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
+from omip_py.levels.rigid_bodies_tracks import warm_up as warm_up_tracks
 from omip_py.levels.segmentation.avped import AvpedSegmenter
 from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
@@ -115,6 +116,9 @@ class RigidBodyLevel:
         self._cam_known = False
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._freed_from: dict[int, tuple[int, int]] = {}
+        se3.warm_up()
+        body_ekf.warm_up()
+        warm_up_tracks()
 
     # -----------------------------------------------------------------------------------------
     # correct

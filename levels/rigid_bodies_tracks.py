@@ -9,7 +9,9 @@ from scipy.stats import chi2
 
 from omip_py.compiled import compiled
 
-__all__ = ["FeatureHistory", "assign_gate", "information", "track_chi2", "window_chi2"]
+__all__ = [
+    "FeatureHistory", "assign_gate", "information", "track_chi2", "window_chi2", "warm_up",
+]
 
 _EYE4 = np.eye(4)
 
@@ -119,8 +121,10 @@ class FeatureHistory:
             frames_held = [int(f) for f in self._frame_of[rows].tolist()]
         if known.all():
             # every feature has a slot (the usual case): one gather each, no fill beforehand
-            grid = np.ix_(rows, slots)
-            return frames_held, self._pts[grid], self._covs[grid]
+            # the held rows first (contiguous slabs), then the slots: several times cheaper than
+            # one open-mesh gather
+            return (frames_held, self._pts.take(rows, axis=0).take(slots, axis=1),
+                    self._covs.take(rows, axis=0).take(slots, axis=1))
         pts = np.full((rows.size, ids.size, 3), np.nan)
         covs = np.tile(np.eye(3), (rows.size, ids.size, 1, 1))
         if known.any() and rows.size:
@@ -293,3 +297,13 @@ def _window_chi2(
             for j in range(3):
                 chi += mi * sA[i, j] * (sq[j] / n)
         out[m] = chi
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled passes now rather than on the first reviews."""
+    pts = np.zeros((2, 1, 3))
+    info = information(np.tile(np.eye(3), (2, 1, 1, 1)), 1e-3)
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    window_chi2(poses, pts, info, np.array([2]))
+    poses[0, :3, 3] = 1.0
+    window_chi2(poses, pts, info, np.array([2]))

@@ -47,6 +47,7 @@ __all__ = [
     "log_det",
     "update",
     "centred_covariance",
+    "warm_up",
 ]
 
 HYPOTHESES = ("constant_velocity", "stop", "kinematic")
@@ -442,3 +443,14 @@ def _normal_equations(
             for j in range(6):
                 J[i, j] += HtW[i, 0] * H[0, j] + HtW[i, 1] * H[1, j] + HtW[i, 2] * H[2, j]
             g[i] += HtW[i, 0] * r_b[0] + HtW[i, 1] * r_b[1] + HtW[i, 2] * r_b[2]
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled passes now rather than on a body's first frames."""
+    est = BodyEstimate(np.eye(4), np.zeros(6), np.eye(12))
+    p = np.eye(3)
+    noise = MotionNoise(1.0, 1.0, 1e-3, 100.0, 1.0)
+    r, _, S = innovations(est, p, p + 0.01, np.tile(np.eye(3), (3, 1, 1)), noise)
+    mahalanobis(r, S)
+    log_det(S)
+    update(est, p, p + 0.01, np.tile(np.eye(3), (3, 1, 1)), noise, iterations=1)

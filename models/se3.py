@@ -34,6 +34,7 @@ __all__ = [
     "transform_points",
     "pose_error",
     "right_jacobian",
+    "warm_up",
 ]
 
 
@@ -165,3 +166,8 @@ def _is_rotation(R: np.ndarray, tol: float) -> bool:
            - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
            + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))
     return det > 0
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled check now rather than on the first pose."""
+    _orthonormal(np.eye(4))
