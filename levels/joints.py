@@ -56,6 +56,7 @@ from omip_py.models.joint_filters import (
     RevoluteFilter,
     make_filters,
 )
+from omip_py.models.joint_filters.base import warm_up as warm_up_filters
 from omip_py.models.joint_models import cross, fit_circle, fit_line, nearest_point_on_line
 
 if TYPE_CHECKING:
@@ -152,6 +153,7 @@ class JointLevel:
         self._tree: tuple[tuple[int, int], ...] = ()
         self._online: JointSet = JointSet(-1, 0.0, (), ())
         self._refined: dict[tuple[int, int], JointState] = {}
+        warm_up_filters()
 
     # ---------------------------------------------------------------------------------------
     # correct

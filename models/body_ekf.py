@@ -449,7 +449,7 @@ def warm_up() -> None:
     """Load (or compile) the compiled passes now rather than on a body's first frames."""
     est = BodyEstimate(np.eye(4), np.zeros(6), np.eye(12))
     p = np.eye(3)
-    noise = MotionNoise(1.0, 1.0, 1e-3, 100.0, 1.0)
+    noise = MotionNoise(1.0, 1.0, 1e-3, 100, 1.0)
     r, _, S = innovations(est, p, p + 0.01, np.tile(np.eye(3), (3, 1, 1)), noise)
     mahalanobis(r, S)
     log_det(S)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from omip_py.compiled import compiled
 from omip_py.models import se3
 from omip_py.models.joint_models import (
     RIGID,
@@ -22,6 +23,7 @@ __all__ = [
     "outlier_log_density",
     "robust_log_likelihood",
     "JointFilter",
+    "warm_up",
 ]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -106,11 +108,42 @@ class Measurement:
 
 def _log_gauss(y: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
     """(log N(y; 0, S), squared Mahalanobis distance, log det S)."""
-    L = np.linalg.cholesky(S)
-    z = np.linalg.solve(L, y)
-    maha = float(z @ z)
-    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    maha, logdet = _cholesky_terms(np.ascontiguousarray(y, dtype=float),
+                                   np.ascontiguousarray(S, dtype=float))
+    if not np.isfinite(logdet):
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
     return -0.5 * (maha + logdet + y.shape[0] * _LOG_2PI), maha, logdet
+
+
+@compiled()
+def _cholesky_terms(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
+    """y^T S^-1 y and log det S by the Cholesky factor of S (d, d) (log det NaN where S is not
+    positive definite)."""
+    d = y.size
+    L = np.zeros((d, d))
+    z = np.empty(d)
+    logdet = 0.0
+    for j in range(d):
+        acc = S[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:
+            return np.nan, np.nan
+        L[j, j] = np.sqrt(acc)
+        logdet += np.log(L[j, j])
+        for i in range(j + 1, d):
+            acc = S[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    maha = 0.0
+    for i in range(d):
+        acc = y[i]
+        for k in range(i):
+            acc -= L[i, k] * z[k]
+        z[i] = acc / L[i, i]
+        maha += z[i] * z[i]
+    return maha, 2.0 * logdet
 
 
 def outlier_log_density(d: int, outlier_rot: float, outlier_pos: float) -> float:
@@ -520,3 +553,8 @@ def _frame_dt(history: list[Measurement]) -> float:
         return history[-1].stamp - history[-2].stamp
     return 1.0 / 30.0
 
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled likelihood terms now rather than on a pair's first frames."""
+    _log_gauss(np.zeros(3), np.eye(3))
