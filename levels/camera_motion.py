@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from omip_py.compiled import compiled
 from omip_py.models import se3
 from omip_py.models.rigid_fit import (
     RansacResult,
     consensus,
-    kabsch,
     ransac_rigid,
     refine_consensus,
     skip_ransac_draws,
+    weighted_kabsch,
 )
 
-__all__ = ["coverage_weights", "estimate_camera_pose", "extrapolate_pose"]
+__all__ = ["coverage_weights", "estimate_camera_pose", "extrapolate_pose", "warm_up"]
 
 _IRLS_ITERATIONS = 10
 """Iterations at most of the reweighted refinement (it converges in a few)."""
@@ -125,23 +126,57 @@ def _reweighted(
     least-squares refit over every inlier keeps that compromise (the camera was dragged along by
     a drawer until its features held the static body); the biweight lowers the part's features
     as their residuals grow, and the fit settles on the majority."""
-    T = fit.T
-    for _ in range(_IRLS_ITERATIONS):
-        r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
-        w = np.clip(1.0 - (r / gate) ** 2, 0.0, None) ** 2
-        if prior is not None:
-            w = w * prior
-        if np.count_nonzero(w) < 3:
-            return fit
-        T_next = kabsch(points_ck, points_c0, weights=w)
-        moved, turned = se3.pose_error(T_next, T)
-        T = T_next
-        if moved < 1e-6 and turned < 1e-6:
-            break
+    P = np.ascontiguousarray(points_ck, dtype=float)
+    Q = np.ascontiguousarray(points_c0, dtype=float)
+    T = np.array(fit.T, dtype=float)
+    weights = np.ones(len(P)) if prior is None else np.ascontiguousarray(prior, dtype=float)
+    if not _irls(T, P, Q, np.ascontiguousarray(gate, dtype=float), weights, _IRLS_ITERATIONS):
+        return fit
     r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
     inliers = r < gate
     rms = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
     return RansacResult(T, inliers, rms)
+
+
+@compiled()
+def _irls(
+    T: np.ndarray, P: np.ndarray, Q: np.ndarray, gate: np.ndarray, prior: np.ndarray,
+    iterations: int,
+) -> bool:
+    """``_reweighted``'s iterations on T (4, 4), in place: the biweight of each residual against
+    its gate times its prior weight, a weighted Kabsch fit, until the fit moves less than 1e-6
+    (m and rad); False (T unchanged) when fewer than three features keep a weight."""
+    n = P.shape[0]
+    w = np.empty(n)
+    T_next = np.eye(4)
+    start = T.copy()
+    for _ in range(iterations):
+        kept = 0
+        for i in range(n):
+            e2 = 0.0
+            for a in range(3):
+                e = P[i, 0] * T[a, 0] + P[i, 1] * T[a, 1] + P[i, 2] * T[a, 2] + T[a, 3] - Q[i, a]
+                e2 += e * e
+            u = np.sqrt(e2) / gate[i]
+            b = max(1.0 - u * u, 0.0)
+            w[i] = b * b * prior[i]
+            kept += 1 if w[i] != 0.0 else 0
+        if kept < 3:
+            T[:, :] = start
+            return False
+        weighted_kabsch(P, Q, w, T_next)
+        moved = np.sqrt((T_next[0, 3] - T[0, 3]) ** 2 + (T_next[1, 3] - T[1, 3]) ** 2
+                        + (T_next[2, 3] - T[2, 3]) ** 2)
+        # rotation angle of T^-1 T_next: trace(R^T R_next)
+        tr = 0.0
+        for a in range(3):
+            for b in range(3):
+                tr += T[b, a] * T_next[b, a]
+        turned = np.arccos(min(max((tr - 1.0) / 2.0, -1.0), 1.0))
+        T[:, :] = T_next
+        if moved < 1e-6 and turned < 1e-6:
+            break
+    return True
 
 
 def extrapolate_pose(
@@ -162,3 +197,9 @@ def extrapolate_pose(
         return T_prev.copy()
     xi = se3.log(se3.inverse(T_prev2) @ T_prev) / dt_prev
     return T_prev @ se3.exp(xi * dt)
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled refinement now rather than on the first frames."""
+    P = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 2.0]])
+    _irls(np.eye(4), P, P + 0.001, np.ones(4), np.ones(4), 2)

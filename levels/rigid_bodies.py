@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
+from omip_py.levels.camera_motion import warm_up as warm_up_camera
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_membership import (
     STATIC_BODY,
@@ -119,6 +120,7 @@ class RigidBodyLevel:
         se3.warm_up()
         body_ekf.warm_up()
         warm_up_tracks()
+        warm_up_camera()
 
     # -----------------------------------------------------------------------------------------
     # correct

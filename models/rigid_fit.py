@@ -10,9 +10,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from omip_py.compiled import compiled
+
 __all__ = [
     "kabsch", "kabsch_batch", "RansacResult", "ransac_rigid", "rotations_from_cross_covariance",
-    "skip_ransac_draws", "consensus", "refine_consensus",
+    "skip_ransac_draws", "consensus", "refine_consensus", "weighted_kabsch",
 ]
 
 
@@ -27,21 +29,44 @@ def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> n
     Returns:
         T_a_b (4, 4) minimising sum w_i |Q_i - T P_i|^2.
     """
-    P = np.asarray(P, dtype=float)
-    Q = np.asarray(Q, dtype=float)
-    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    mp = w @ P
-    mq = w @ Q
-    H = (P - mp).T @ ((Q - mq) * w[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = mq - R @ mp
+    P = np.ascontiguousarray(P, dtype=float)
+    Q = np.ascontiguousarray(Q, dtype=float)
+    w = np.ones(len(P)) if weights is None else np.ascontiguousarray(weights, dtype=float)
+    T = np.empty((4, 4))
+    weighted_kabsch(P, Q, w, T)
     return T
+
+
+@compiled()
+def weighted_kabsch(P: np.ndarray, Q: np.ndarray, w: np.ndarray, T: np.ndarray) -> None:
+    """T (4, 4) = the least-squares rigid map of P (N, 3) onto Q with weights w (N,), in one
+    compiled pass (``kabsch``)."""
+    total = w.sum()
+    mp = np.zeros(3)
+    mq = np.zeros(3)
+    for i in range(P.shape[0]):
+        wi = w[i] / total
+        for a in range(3):
+            mp[a] += wi * P[i, a]
+            mq[a] += wi * Q[i, a]
+    H = np.zeros((3, 3))
+    for i in range(P.shape[0]):
+        wi = w[i] / total
+        for a in range(3):
+            pa = P[i, a] - mp[a]
+            for b in range(3):
+                H[a, b] += pa * ((Q[i, b] - mq[b]) * wi)
+    U, _, Vt = np.linalg.svd(H)
+    V = Vt.T.copy()
+    if np.linalg.det(V @ U.T) < 0:
+        V[:, 2] = -V[:, 2]
+    R = V @ U.T
+    for a in range(3):
+        for b in range(3):
+            T[a, b] = R[a, b]
+        T[a, 3] = mq[a] - (R[a, 0] * mp[0] + R[a, 1] * mp[1] + R[a, 2] * mp[2])
+    T[3, :3] = 0.0
+    T[3, 3] = 1.0
 
 
 def kabsch_batch(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
