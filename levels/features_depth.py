@@ -313,18 +313,28 @@ def backproject_covariance(
     Returns:
         (N, 3, 3) covariances in the camera frame.
     """
+    # J diag(var) J^T in closed form, J = [[z / fx, 0, a], [0, z / fy, b], [0, 0, 1]] with
+    # a = (u - cx) / fx and b = (v - cy) / fy: the products and sums in the order of the
+    # three-operand einsum it replaces (the same numbers, a third of the time).
     n = pixels.shape[0]
-    jac = np.zeros((n, 3, 3))
-    jac[:, 0, 0] = z / intrinsics.fx
-    jac[:, 0, 2] = (pixels[:, 0] - intrinsics.cx) / intrinsics.fx
-    jac[:, 1, 1] = z / intrinsics.fy
-    jac[:, 1, 2] = (pixels[:, 1] - intrinsics.cy) / intrinsics.fy
-    jac[:, 2, 2] = 1.0
-    var = np.empty((n, 3))
-    var[:, 0] = config.pixel_sigma_px**2
-    var[:, 1] = config.pixel_sigma_px**2
-    var[:, 2] = (config.depth_noise_coeff * z**2) ** 2
-    return np.einsum("nij,nj,nkj->nik", jac, var, jac)
+    sx = z / intrinsics.fx
+    sy = z / intrinsics.fy
+    a = (pixels[:, 0] - intrinsics.cx) / intrinsics.fx
+    b = (pixels[:, 1] - intrinsics.cy) / intrinsics.fy
+    s2 = config.pixel_sigma_px**2
+    vz = (config.depth_noise_coeff * z**2) ** 2
+    az, bz = a * vz, b * vz
+    out = np.empty((n, 3, 3))
+    out[:, 0, 0] = sx * s2 * sx + az * a
+    out[:, 0, 1] = az * b
+    out[:, 0, 2] = az
+    out[:, 1, 0] = bz * a
+    out[:, 1, 1] = sy * s2 * sy + bz * b
+    out[:, 1, 2] = bz
+    out[:, 2, 0] = vz * a
+    out[:, 2, 1] = vz * b
+    out[:, 2, 2] = vz
+    return out
 
 
 def pixel_gate_radius(
@@ -345,15 +355,18 @@ def pixel_gate_radius(
     Returns:
         (N,) radii in pixels.
     """
-    n = points.shape[0]
     x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    jac = np.zeros((n, 2, 3))
-    jac[:, 0, 0] = intrinsics.fx / z
-    jac[:, 0, 2] = -intrinsics.fx * x / z**2
-    jac[:, 1, 1] = intrinsics.fy / z
-    jac[:, 1, 2] = -intrinsics.fy * y / z**2
-    s = np.einsum("nij,njk,nlk->nil", jac, covariances, jac)
-    a, b, c = s[:, 0, 0], s[:, 0, 1], s[:, 1, 1]
+    # J C J^T of the projection's Jacobian J = [[j0, 0, j2], [0, k1, k2]], in closed form: the
+    # terms in the order of the three-operand einsum it replaces (the same numbers).
+    j0, j2 = intrinsics.fx / z, -intrinsics.fx * x / z**2
+    k1, k2 = intrinsics.fy / z, -intrinsics.fy * y / z**2
+    C = covariances
+    a = (j0 * C[:, 0, 0]) * j0 + (j0 * C[:, 0, 2]) * j2 + (j2 * C[:, 2, 0]) * j0 + (
+        j2 * C[:, 2, 2]) * j2
+    b = (j0 * C[:, 0, 1]) * k1 + (j0 * C[:, 0, 2]) * k2 + (j2 * C[:, 2, 1]) * k1 + (
+        j2 * C[:, 2, 2]) * k2
+    c = (k1 * C[:, 1, 1]) * k1 + (k1 * C[:, 1, 2]) * k2 + (k2 * C[:, 2, 1]) * k1 + (
+        k2 * C[:, 2, 2]) * k2
     # Largest eigenvalue of the symmetric 2x2 [[a, b], [b, c]].
     lam = 0.5 * (a + c) + np.sqrt(np.maximum(0.25 * (a - c) ** 2 + b**2, 0.0))
     sigma = np.sqrt(np.maximum(lam, 0.0) + config.pixel_sigma_px**2)
