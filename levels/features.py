@@ -162,6 +162,8 @@ class FeatureTracker:
         dense_keep |= _at(attention, pixels) > 0
         area = self._grid(mask.shape).cell_area(mask)
         dense_keep |= self._within_quota(mask, area, pixels)
+        alive = np.zeros(prev_ids.size, bool)
+        alive[np.flatnonzero(keep)[dense_keep]] = True
         ids, pixels, points, ages, off, evidence = (
             ids[dense_keep],
             pixels[dense_keep],
@@ -183,7 +185,7 @@ class FeatureTracker:
         ages = np.concatenate([ages, np.zeros(new_ids.size, np.int64)])
         off = np.concatenate([off, np.zeros(new_ids.size, bool)])
         covariances = backproject_covariance(intr, pixels.astype(float), points[:, 2], c)
-        lost_ids = np.setdiff1d(prev_ids, ids)
+        lost_ids = np.sort(prev_ids[~alive])
 
         self._grey = grey
         self._frames += 1
