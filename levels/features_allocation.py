@@ -103,14 +103,16 @@ class Grid:
         return np.linspace(0, size, cells + 1).astype(np.int64)
 
     def cell_max(self, values: np.ndarray) -> np.ndarray:
-        """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell."""
-        return self._cell_reduce(values, np.maximum)
-
-    def _cell_reduce(self, values: np.ndarray, op: np.ufunc) -> np.ndarray:
-        rows = self._edges(self.height, self.rows)
-        cols = self._edges(self.width, self.columns)
-        by_row = op.reduceat(values, rows[:-1], axis=0)
-        return op.reduceat(by_row, cols[:-1], axis=1).reshape(-1)
+        """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell (one compiled
+        pass)."""
+        out = np.empty((self.rows, self.columns), np.float32)
+        _cell_max(
+            np.ascontiguousarray(values, dtype=np.float32),
+            self._edges(self.height, self.rows),
+            self._edges(self.width, self.columns),
+            out,
+        )
+        return out.reshape(-1)
 
 
 @compiled()
@@ -132,6 +134,29 @@ def _cell_counts(
             for x in range(col_edges[j], col_edges[j + 1]):
                 n += column[x]
             counts[i, j] = n
+
+
+@compiled()
+def _cell_max(
+    values: np.ndarray, row_edges: np.ndarray, col_edges: np.ndarray, out: np.ndarray
+) -> None:
+    """out[i, j] = the largest of ``values`` in cell (i, j) of the edges given: column maxima
+    over each band of rows, then over each cell's columns (NaN propagates, as in np.maximum)."""
+    w = values.shape[1]
+    column = np.empty(w, np.float32)
+    for i in range(row_edges.size - 1):
+        column[:] = values[row_edges[i]]
+        for y in range(row_edges[i] + 1, row_edges[i + 1]):
+            line = values[y]
+            for x in range(w):
+                v = line[x]
+                column[x] = v if (v > column[x] or v != v) else column[x]
+        for j in range(col_edges.size - 1):
+            m = column[col_edges[j]]
+            for x in range(col_edges[j] + 1, col_edges[j + 1]):
+                v = column[x]
+                m = v if (v > m or v != v) else m
+            out[i, j] = m
 
 
 def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:
@@ -267,3 +292,4 @@ def allocate(
 def warm_up() -> None:
     """Load (or compile) the compiled pass now rather than on the first frame."""
     Grid(4, 4, 2, 2).cell_area(np.zeros((4, 4), np.uint8))
+    Grid(4, 4, 2, 2).cell_max(np.zeros((4, 4), np.float32))
