@@ -33,7 +33,6 @@ class FeatureHistory:
         self._covs = np.zeros((self._length, 0, 3, 3))
         self._slot_id = np.zeros(0, np.int64)
         self._written = np.zeros(0, np.int64)
-        self._slot_of: dict[int, int] = {}
         self._held: list[int] = []
 
     @property
@@ -47,18 +46,16 @@ class FeatureHistory:
         row = self._count % self._length
         # slots whose feature is in no frame that stays held
         stale = np.flatnonzero((self._written <= self._count - self._length) & (self._slot_id >= 0))
-        for slot in stale.tolist():
-            del self._slot_of[int(self._slot_id[slot])]
         self._slot_id[stale] = -1
-        new = [int(i) for i in ids.tolist() if int(i) not in self._slot_of]
+        slots = self._slots(ids)
+        new = np.flatnonzero(slots < 0)
         free = np.flatnonzero(self._slot_id < 0)
-        if len(new) > free.size:
-            self._grow(len(new) - free.size)
+        if new.size > free.size:
+            self._grow(new.size - free.size)
             free = np.flatnonzero(self._slot_id < 0)
-        for i, slot in zip(new, free.tolist(), strict=False):
-            self._slot_of[i] = slot
-            self._slot_id[slot] = i
-        slots = np.array([self._slot_of[int(i)] for i in ids.tolist()], np.int64)
+        # the new features take the free slots in order
+        slots[new] = free[: new.size]
+        self._slot_id[slots[new]] = ids[new]
         self._pts[row] = np.nan
         self._covs[row] = np.eye(3)
         self._pts[row, slots] = points
