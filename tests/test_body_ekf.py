@@ -74,3 +74,55 @@ def test_update_recovers_the_pose_from_noisy_features():
     capped = np.sqrt(out.cov[3, 3])
     free = np.sqrt(body_ekf.update(prior, p, z, cov, MotionNoise(max_independent=1000)).cov[3, 3])
     assert capped > 1.5 * free
+
+
+def _dense_innovations(est, p, z, C, noise):
+    """The innovations in dense numpy: H P H^T + R^T C R + model, solved per feature."""
+    R = est.pose[:3, :3]
+    r = z - se3.transform_points(est.pose, p)
+    H = body_ekf.feature_jacobians(p)
+    S_b = H @ est.cov[:6, :6] @ H.transpose(0, 2, 1) + R.T @ C @ R + np.eye(3) * (
+        noise.model_std_m**2)
+    r_b = r @ R
+    d2 = np.einsum("ni,ni->n", r_b, np.linalg.solve(S_b, r_b[..., None])[..., 0])
+    return r, d2, R @ S_b @ R.T
+
+
+def test_compiled_innovations_and_update_match_the_dense_formulation():
+    """The compiled innovations, Mahalanobis distances, log determinants and update agree with
+    the dense numpy products they compute (to round-off), on a random pose and covariance."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(12, 12)) * 0.01
+    est = BodyEstimate(se3.exp(rng.normal(size=6) * 0.5), rng.normal(size=6), A @ A.T + 1e-6 *
+                       np.eye(12))
+    p = rng.normal(size=(40, 3))
+    z = se3.transform_points(est.pose, p) + rng.normal(size=(40, 3)) * 0.01
+    B = rng.normal(size=(40, 3, 3)) * 0.01
+    C = B @ B.transpose(0, 2, 1) + 1e-6 * np.eye(3)
+    noise = MotionNoise(1.0, 1.0, 2e-3, 20, 0.02)
+    r, d2, S = body_ekf.innovations(est, p, z, C, noise)
+    r_ref, d2_ref, S_ref = _dense_innovations(est, p, z, C, noise)
+    np.testing.assert_allclose(r, r_ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(d2, d2_ref, rtol=1e-9)
+    np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-18)
+    r2 = r[::-1].copy()
+    np.testing.assert_allclose(
+        body_ekf.mahalanobis(r2, S),
+        np.einsum("ni,ni->n", r2, np.linalg.solve(S, r2[..., None])[..., 0]), rtol=1e-9)
+    np.testing.assert_allclose(body_ekf.log_det(S), np.linalg.slogdet(S)[1].sum(), rtol=1e-12)
+    # one Gauss-Newton step of the update against the dense normal equations (Huber-weighted)
+    out = body_ekf.update(est, p, z, C, noise, iterations=1)
+    H = body_ekf.feature_jacobians(p)
+    R = est.pose[:3, :3]
+    W = np.linalg.inv(R.T @ C @ R + np.eye(3) * noise.model_std_m**2)
+    r_b = (z - se3.transform_points(est.pose, p)) @ R
+    d = np.sqrt((r_b[:, None, :] @ W @ r_b[..., None])[:, 0, 0])
+    W = W * np.minimum(1.0, noise.huber_sigma / d)[:, None, None] * min(1.0, 20 / 40)
+    HtW = H.transpose(0, 2, 1) @ W
+    info = np.linalg.inv(est.cov)
+    info[:6, :6] += (HtW @ H).sum(axis=0)
+    rhs = np.zeros(12)
+    rhs[:6] = (HtW @ r_b[..., None]).sum(axis=0)[:, 0]
+    delta = np.linalg.solve(info, rhs)
+    np.testing.assert_allclose(out.pose, est.pose @ se3.exp(delta[:6]), atol=1e-12)
+    np.testing.assert_allclose(out.twist, est.twist + delta[6:], atol=1e-10)

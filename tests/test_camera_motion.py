@@ -90,3 +90,27 @@ def test_a_pose_the_prediction_explains_skips_ransac_and_gives_its_fit(monkeypat
         assert ran_gen.random() == skip_gen.random()
         if not moved:
             assert se3.pose_error(fit.T, T_true)[0] < 0.005
+
+
+def test_compiled_kabsch_matches_the_svd_formulation():
+    """The weighted Kabsch fit of one compiled pass equals the numpy SVD formulation."""
+    from omip_py.models.rigid_fit import kabsch
+
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(50, 3))
+    T = se3.exp(rng.normal(size=6))
+    Q = se3.transform_points(T, P) + rng.normal(size=(50, 3)) * 0.01
+    w = rng.random(50)
+    wn = w / w.sum()
+    mp, mq = wn @ P, wn @ Q
+    U, _, Vt = np.linalg.svd((P - mp).T @ ((Q - mq) * wn[:, None]))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    fit = kabsch(P, Q, weights=w)
+    np.testing.assert_allclose(fit[:3, :3], R, atol=1e-12)
+    np.testing.assert_allclose(fit[:3, 3], mq - R @ mp, atol=1e-12)
+    # a reflection is never returned: planar points whose best orthogonal map mirrors them
+    flat = P.copy()
+    flat[:, 2] = 0.0
+    mirrored = flat * np.array([1.0, 1.0, -1.0])
+    assert np.linalg.det(kabsch(flat, mirrored)[:3, :3]) > 0

@@ -159,3 +159,28 @@ def test_the_image_noise_is_measured_where_the_image_is_flattest(sigma):
     smooth = 100 + 40 * np.sin(xx / 60.0) * np.cos(yy / 45.0)
     grey = np.clip(smooth + rng.normal(0.0, sigma, smooth.shape), 0, 255).astype(np.uint8)
     assert abs(image_noise_sigma(grey) - sigma) < 0.15 * sigma + 0.1
+
+
+def test_cell_areas_and_maxima_equal_the_integral_image_and_reduceat():
+    """The compiled per-cell counts and maxima equal OpenCV's integral image and numpy's
+    reduceat on uneven cells (a 479 x 641 image), NaN maxima included."""
+    import cv2
+
+    from omip_py.levels.features_allocation import Grid
+
+    rng = np.random.default_rng(2)
+    grid = Grid(479, 641, 12, 16)
+    rows = grid._edges(grid.height, grid.rows)
+    cols = grid._edges(grid.width, grid.columns)
+    for k in range(4):
+        mask = ((rng.random((479, 641)) < 0.3 * k) * 255).astype(np.uint8)
+        ii = cv2.integral((mask > 0).view(np.uint8))
+        S = ii[np.ix_(rows, cols)]
+        area = (S[1:, 1:] - S[:-1, 1:] - S[1:, :-1] + S[:-1, :-1]).reshape(-1)
+        np.testing.assert_array_equal(grid.cell_area(mask), area.astype(np.float32))
+        values = (rng.random((479, 641)) * (mask > 0)).astype(np.float32)
+        if k == 2:
+            values[300, 17] = np.nan
+        top = np.maximum.reduceat(np.maximum.reduceat(values, rows[:-1], axis=0), cols[:-1],
+                                  axis=1).reshape(-1)
+        np.testing.assert_array_equal(grid.cell_max(values), top)

@@ -184,3 +184,25 @@ def test_a_short_fast_swing_of_positions_is_revolute():
         reversal=False, irregular=False, seed=2066440609,
     )
     assert estimated == truth == "revolute"
+
+
+def test_gaussian_terms_match_lapack_and_refuse_an_indefinite_covariance():
+    """The compiled Cholesky terms of the likelihood equal numpy's (LAPACK) to round-off, for
+    pose (6) and position (3) residuals; a covariance that is not positive definite raises as
+    numpy's Cholesky does."""
+    from omip_py.models.joint_filters.base import _log_gauss
+
+    rng = np.random.default_rng(4)
+    for d in (3, 6):
+        A = rng.normal(size=(d, d))
+        S = A @ A.T + 0.1 * np.eye(d)
+        y = rng.normal(size=d)
+        L = np.linalg.cholesky(S)
+        z = np.linalg.solve(L, y)
+        maha, logdet = float(z @ z), 2.0 * float(np.sum(np.log(np.diag(L))))
+        ll, m, ld = _log_gauss(y, S)
+        assert m == pytest.approx(maha, rel=1e-12)
+        assert ld == pytest.approx(logdet, rel=1e-12, abs=1e-12)
+        assert ll == pytest.approx(-0.5 * (maha + logdet + d * np.log(2 * np.pi)), rel=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        _log_gauss(np.ones(3), np.diag([1.0, -1.0, 1.0]))
