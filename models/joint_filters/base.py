@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
 from omip_py.compiled import compiled
@@ -144,6 +145,18 @@ def _cholesky_terms(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
         z[i] = acc / L[i, i]
         maha += z[i] * z[i]
     return maha, 2.0 * logdet
+
+
+def _ekf_update(ekf: ExtendedKalmanFilter, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+    """The EKF update with the innovation y (the measurement of a zero prediction), Jacobian H
+    and noise R: filterpy's ``ExtendedKalmanFilter.update``, operation for operation (Joseph
+    form), without its bookkeeping copies."""
+    PHT = np.dot(ekf.P, H.T)
+    S = np.dot(H, PHT) + R
+    K = PHT.dot(scipy.linalg.inv(S))
+    ekf.x = ekf.x + np.dot(K, y)
+    I_KH = np.eye(ekf.x.shape[0]) - np.dot(K, H)
+    ekf.P = np.dot(I_KH, ekf.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
 
 
 def outlier_log_density(d: int, outlier_rot: float, outlier_pos: float) -> float:
@@ -348,8 +361,7 @@ class JointFilter:
             R = h.R
             if component == "rotation_outlier":
                 y, H, R = y[3:], H[3:], h.R[3:, 3:]
-            zeros = np.zeros_like(y)
-            ekf.update(y, lambda _x, H=H: H, lambda _x, z=zeros: z, R=R)
+            _ekf_update(ekf, y, H, R)
             self._fold()
 
     def _extend_range(self, values: np.ndarray | float) -> None:
@@ -411,8 +423,7 @@ class JointFilter:
             R = m.R
             if component == "rotation_outlier":
                 y, H, R = y[3:], H[3:], m.R[3:, 3:]
-            zeros = np.zeros_like(y)
-            self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=R)
+            _ekf_update(self.ekf, y, H, R)
             self._fold()
         else:
             self.n_rejected += 1
