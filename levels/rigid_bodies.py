@@ -72,6 +72,19 @@ __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 _DEFAULT_DT = 1.0 / 30.0
 
 
+class _FrameRows:
+    """The rows of a frame's features (ids (N,), unique) by id."""
+
+    def __init__(self, ids: np.ndarray) -> None:
+        self._order = np.argsort(ids, kind="stable")
+        self._sorted = ids[self._order]
+
+    def of(self, wanted: np.ndarray) -> np.ndarray:
+        """Rows (M,) of the features ``wanted`` (M,), every one in the frame."""
+        pos = np.searchsorted(self._sorted, np.asarray(wanted, np.int64))
+        return self._order[pos] if pos.size else np.zeros(0, np.int64)
+
+
 class RigidBodyLevel:
     """Level 2 of the estimator (see the module docstring).
 
@@ -146,7 +159,7 @@ class RigidBodyLevel:
         if dt <= 0:
             dt = _DEFAULT_DT
         ids = np.asarray(features.ids, np.int64)
-        row = {int(i): r for r, i in enumerate(ids.tolist())}
+        row = _FrameRows(ids)
         self._drop_lost(ids)
 
         T_cam = self._camera_pose(features, row, T_c0_ck, dt)
@@ -186,14 +199,14 @@ class RigidBodyLevel:
             self._freed_from = {i: v for i, v in self._freed_from.items() if i in alive}
 
     def _camera_pose(
-        self, features: FeatureSet, row: dict[int, int], T_c0_ck: np.ndarray | None, dt: float
+        self, features: FeatureSet, row: _FrameRows, T_c0_ck: np.ndarray | None, dt: float
     ) -> np.ndarray:
         if T_c0_ck is not None:
             self._cam_known = True
             return np.asarray(T_c0_ck, dtype=float)
         if self.static_camera or self._frame is None:
             return np.eye(4)
-        rows = np.array([row[i] for i in self._static.ids.tolist()], dtype=np.int64)
+        rows = row.of(self._static.ids)
         return fit_camera_pose(
             self._static,
             np.asarray(features.points, dtype=float)[rows],
@@ -204,22 +217,22 @@ class RigidBodyLevel:
         )
 
     def _correct_static(
-        self, row: dict[int, int], z: np.ndarray, C: np.ndarray, off: np.ndarray
+        self, row: _FrameRows, z: np.ndarray, C: np.ndarray, off: np.ndarray
     ) -> None:
-        rows = np.array([row[i] for i in self._static.ids.tolist()], dtype=np.int64)
+        rows = row.of(self._static.ids)
         self._note_freed(correct_static(self._static, rows, z, C, off, self.config), STATIC_BODY)
 
     def _correct_body(
         self,
         body: Body,
         k: int,
-        row: dict[int, int],
+        row: _FrameRows,
         z: np.ndarray,
         C: np.ndarray,
         prediction: BodyPrediction | None,
         dt: float,
     ) -> None:
-        rows = np.array([row[i] for i in body.members.ids.tolist()], dtype=np.int64)
+        rows = row.of(body.members.ids)
         freed = correct_body(
             body, k, rows, z, C, prediction, dt, self._noise, self._rng, self.config
         )
@@ -420,14 +433,14 @@ class RigidBodyLevel:
         return np.diag([rot] * 3 + [c.pose_cov_floor_m**2] * 3)
 
     def _body_set(
-        self, k: int, stamp: float, T_cam: np.ndarray, row: dict[int, int], z: np.ndarray
+        self, k: int, stamp: float, T_cam: np.ndarray, row: _FrameRows, z: np.ndarray
     ) -> BodySet:
         floor = self._pose_cov_floor()
 
         def centroid(member_ids: np.ndarray) -> np.ndarray:
             if len(member_ids) == 0:
                 return np.zeros(3)
-            return z[[row[i] for i in member_ids.tolist()]].mean(axis=0)
+            return z[row.of(member_ids)].mean(axis=0)
 
         bodies = [
             BodyState(

@@ -266,7 +266,8 @@ def review_members(
     if len(ids) == 0:
         return []
     owner = np.concatenate([np.full(len(b.members), b.id) for b in bodies])
-    frames, pts, covs = history.tracks(ids)
+    # no window is longer than assign_max_window frames: the older ones are not gathered
+    frames, pts, covs = history.tracks(ids, last=config.assign_max_window)
     run = _runs(~np.isnan(pts[..., 0]))
     ids_of, ratio = track_ratios(bodies, ids, frames, pts, covs, run, config)
     own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]

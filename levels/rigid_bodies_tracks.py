@@ -93,13 +93,14 @@ class FeatureHistory:
         return np.where(held[pos] == ids, order[pos], -1)
 
     def tracks(
-        self, ids: np.ndarray, frames: list[int] | None = None
+        self, ids: np.ndarray, frames: list[int] | None = None, last: int | None = None
     ) -> tuple[list[int], np.ndarray, np.ndarray]:
         """Positions of the given features over the held frames.
 
         Args:
             ids: feature ids (M,).
             frames: restrict to these frame indices (default: all held).
+            last: restrict to the last ``last`` frames held (after ``frames``).
 
         Returns:
             frame indices (W,), positions (W, M, 3) (NaN where a feature was not seen) and
@@ -110,9 +111,11 @@ class FeatureHistory:
         if frames is not None:
             wanted = set(frames)
             rows = rows[[int(f) in wanted for f in self._frame_of[rows].tolist()]]
+        if last is not None:
+            rows = rows[max(rows.size - last, 0):]
         slots = self._slots(ids)
         known = slots >= 0
-        if frames is None:
+        if frames is None and last is None:
             frames_held = list(self._held)
         else:
             frames_held = [int(f) for f in self._frame_of[rows].tolist()]
