@@ -190,6 +190,7 @@ def select_hypothesis(
         r, d2, S = body_ekf.innovations(h, points_b, z, C, noise)
         if S_ref is None:
             S_ref = S
+        # under its own covariance (S = R S_b R^T) a hypothesis's distances are its d2
         d2_ref = d2 if S is S_ref else body_ekf.mahalanobis(r, S_ref)
         inl = d2_ref < c.gate_chi2
         loglik = -0.5 * float(np.minimum(d2, c.gate_chi2).sum() + body_ekf.log_det(S))
