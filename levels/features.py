@@ -36,6 +36,7 @@ from omip_py.levels.features_allocation import (
     image_noise_sigma,
     noise_eigen,
 )
+from omip_py.levels.features_allocation import warm_up as warm_up_cells
 from omip_py.levels.features_appearance import patch_weights, patches, similarity
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
@@ -104,6 +105,7 @@ class FeatureTracker:
         self._next_id = 0
         self._patch_weights = patch_weights(c.appearance_radius_px)
         warm_up_corners()
+        warm_up_cells()
         warm_up_depth()
         self.reset()
 
@@ -167,6 +169,8 @@ class FeatureTracker:
         dense_keep |= _at(attention, pixels) > 0
         area = self._grid(mask.shape).cell_area(mask)
         dense_keep |= self._within_quota(mask, area, pixels)
+        alive = np.zeros(prev_ids.size, bool)
+        alive[np.flatnonzero(keep)[dense_keep]] = True
         ids, pixels, points, ages, off, evidence, templates = (
             ids[dense_keep],
             pixels[dense_keep],
@@ -192,7 +196,7 @@ class FeatureTracker:
         ages = np.concatenate([ages, np.zeros(new_ids.size, np.int64)])
         off = np.concatenate([off, np.zeros(new_ids.size, bool)])
         covariances = backproject_covariance(intr, pixels.astype(float), points[:, 2], c)
-        lost_ids = np.setdiff1d(prev_ids, ids)
+        lost_ids = np.sort(prev_ids[~alive])
 
         self._grey = grey
         self._frames += 1

@@ -19,9 +19,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from omip_py.compiled import compiled
 from omip_py.levels.features_gftt import good_features, window_min_eigen
 
-__all__ = ["Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen"]
+__all__ = [
+    "Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen",
+    "warm_up",
+]
 
 #: Largest ``cv2.cornerMinEigenVal`` (Sobel 3) of pure Gaussian grey-level noise of unit sigma
 #: over a 640x480 image, per block size: 3.4e-5 at 5 pixels, 1.9e-5 at 15; measured, it scales
@@ -83,26 +87,76 @@ class Grid:
         return self.rows * self.columns
 
     def cell_area(self, mask: np.ndarray) -> np.ndarray:
-        """Pixels (n_cells,) float32 of ``mask`` (H, W, non-zero = counted) in each cell (from
-        the integral image: four look-ups a cell)."""
-        ii = cv2.integral((mask > 0).view(np.uint8))
-        S = ii[np.ix_(self._edges(self.height, self.rows), self._edges(self.width, self.columns))]
-        area = S[1:, 1:] - S[:-1, 1:] - S[1:, :-1] + S[:-1, :-1]
-        return area.reshape(-1).astype(np.float32)
+        """Pixels (n_cells,) float32 of ``mask`` (H, W, non-zero = counted) in each cell (one
+        compiled pass of row-segment counts)."""
+        counts = np.empty((self.rows, self.columns), np.int64)
+        _cell_counts(
+            np.ascontiguousarray(mask),
+            self._edges(self.height, self.rows),
+            self._edges(self.width, self.columns),
+            counts,
+        )
+        return counts.reshape(-1).astype(np.float32)
 
     @staticmethod
     def _edges(size: int, cells: int) -> np.ndarray:
         return np.linspace(0, size, cells + 1).astype(np.int64)
 
     def cell_max(self, values: np.ndarray) -> np.ndarray:
-        """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell."""
-        return self._cell_reduce(values, np.maximum)
+        """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell (one compiled
+        pass)."""
+        out = np.empty((self.rows, self.columns), np.float32)
+        _cell_max(
+            np.ascontiguousarray(values, dtype=np.float32),
+            self._edges(self.height, self.rows),
+            self._edges(self.width, self.columns),
+            out,
+        )
+        return out.reshape(-1)
 
-    def _cell_reduce(self, values: np.ndarray, op: np.ufunc) -> np.ndarray:
-        rows = self._edges(self.height, self.rows)
-        cols = self._edges(self.width, self.columns)
-        by_row = op.reduceat(values, rows[:-1], axis=0)
-        return op.reduceat(by_row, cols[:-1], axis=1).reshape(-1)
+
+@compiled()
+def _cell_counts(
+    mask: np.ndarray, row_edges: np.ndarray, col_edges: np.ndarray, counts: np.ndarray
+) -> None:
+    """counts[i, j] = the non-zero pixels of ``mask`` in cell (i, j) of the edges given: column
+    counts over each band of rows, then summed over each cell's columns."""
+    w = mask.shape[1]
+    column = np.zeros(w, np.int64)
+    for i in range(row_edges.size - 1):
+        column[:] = 0
+        for y in range(row_edges[i], row_edges[i + 1]):
+            line = mask[y]
+            for x in range(w):
+                column[x] += line[x] != 0
+        for j in range(col_edges.size - 1):
+            n = 0
+            for x in range(col_edges[j], col_edges[j + 1]):
+                n += column[x]
+            counts[i, j] = n
+
+
+@compiled()
+def _cell_max(
+    values: np.ndarray, row_edges: np.ndarray, col_edges: np.ndarray, out: np.ndarray
+) -> None:
+    """out[i, j] = the largest of ``values`` in cell (i, j) of the edges given: column maxima
+    over each band of rows, then over each cell's columns (NaN propagates, as in np.maximum)."""
+    w = values.shape[1]
+    column = np.empty(w, np.float32)
+    for i in range(row_edges.size - 1):
+        column[:] = values[row_edges[i]]
+        for y in range(row_edges[i] + 1, row_edges[i + 1]):
+            line = values[y]
+            for x in range(w):
+                v = line[x]
+                column[x] = v if (v > column[x] or v != v) else column[x]
+        for j in range(col_edges.size - 1):
+            m = column[col_edges[j]]
+            for x in range(col_edges[j] + 1, col_edges[j + 1]):
+                v = column[x]
+                m = v if (v > m or v != v) else m
+            out[i, j] = m
 
 
 def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:
@@ -233,3 +287,9 @@ def allocate(
     order, level = order[keep], level[keep]
     # Equal levels (cells of equal quota): the least dense, then the strongest candidate first.
     return order[np.lexsort((order, priority[order], level))][:budget]
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled pass now rather than on the first frame."""
+    Grid(4, 4, 2, 2).cell_area(np.zeros((4, 4), np.uint8))
+    Grid(4, 4, 2, 2).cell_max(np.zeros((4, 4), np.float32))

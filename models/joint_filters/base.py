@@ -6,8 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
+from omip_py.compiled import compiled
 from omip_py.models import se3
 from omip_py.models.joint_models import (
     RIGID,
@@ -22,6 +24,7 @@ __all__ = [
     "outlier_log_density",
     "robust_log_likelihood",
     "JointFilter",
+    "warm_up",
 ]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -106,11 +109,54 @@ class Measurement:
 
 def _log_gauss(y: np.ndarray, S: np.ndarray) -> tuple[float, float, float]:
     """(log N(y; 0, S), squared Mahalanobis distance, log det S)."""
-    L = np.linalg.cholesky(S)
-    z = np.linalg.solve(L, y)
-    maha = float(z @ z)
-    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    maha, logdet = _cholesky_terms(np.ascontiguousarray(y, dtype=float),
+                                   np.ascontiguousarray(S, dtype=float))
+    if not np.isfinite(logdet):
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
     return -0.5 * (maha + logdet + y.shape[0] * _LOG_2PI), maha, logdet
+
+
+@compiled()
+def _cholesky_terms(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
+    """y^T S^-1 y and log det S by the Cholesky factor of S (d, d) (log det NaN where S is not
+    positive definite)."""
+    d = y.size
+    L = np.zeros((d, d))
+    z = np.empty(d)
+    logdet = 0.0
+    for j in range(d):
+        acc = S[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:
+            return np.nan, np.nan
+        L[j, j] = np.sqrt(acc)
+        logdet += np.log(L[j, j])
+        for i in range(j + 1, d):
+            acc = S[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    maha = 0.0
+    for i in range(d):
+        acc = y[i]
+        for k in range(i):
+            acc -= L[i, k] * z[k]
+        z[i] = acc / L[i, i]
+        maha += z[i] * z[i]
+    return maha, 2.0 * logdet
+
+
+def _ekf_update(ekf: ExtendedKalmanFilter, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+    """The EKF update with the innovation y (the measurement of a zero prediction), Jacobian H
+    and noise R: filterpy's ``ExtendedKalmanFilter.update``, operation for operation (Joseph
+    form), without its bookkeeping copies."""
+    PHT = np.dot(ekf.P, H.T)
+    S = np.dot(H, PHT) + R
+    K = PHT.dot(scipy.linalg.inv(S))
+    ekf.x = ekf.x + np.dot(K, y)
+    I_KH = np.eye(ekf.x.shape[0]) - np.dot(K, H)
+    ekf.P = np.dot(I_KH, ekf.P).dot(I_KH.T) + np.dot(K, R).dot(K.T)
 
 
 def outlier_log_density(d: int, outlier_rot: float, outlier_pos: float) -> float:
@@ -315,8 +361,7 @@ class JointFilter:
             R = h.R
             if component == "rotation_outlier":
                 y, H, R = y[3:], H[3:], h.R[3:, 3:]
-            zeros = np.zeros_like(y)
-            ekf.update(y, lambda _x, H=H: H, lambda _x, z=zeros: z, R=R)
+            _ekf_update(ekf, y, H, R)
             self._fold()
 
     def _extend_range(self, values: np.ndarray | float) -> None:
@@ -378,8 +423,7 @@ class JointFilter:
             R = m.R
             if component == "rotation_outlier":
                 y, H, R = y[3:], H[3:], m.R[3:, 3:]
-            zeros = np.zeros_like(y)
-            self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=R)
+            _ekf_update(self.ekf, y, H, R)
             self._fold()
         else:
             self.n_rejected += 1
@@ -520,3 +564,8 @@ def _frame_dt(history: list[Measurement]) -> float:
         return history[-1].stamp - history[-2].stamp
     return 1.0 / 30.0
 
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled likelihood terms now rather than on a pair's first frames."""
+    _log_gauss(np.zeros(3), np.eye(3))
