@@ -39,10 +39,11 @@ def patches(grey: np.ndarray, pixels: np.ndarray, radius: int) -> np.ndarray:
     px = np.asarray(pixels, np.float32)
     map_x = (px[:, 0, None, None] + offs[None, None, :]).repeat(side, axis=1)
     map_y = (px[:, 1, None, None] + offs[None, :, None]).repeat(side, axis=2)
+    # One row per patch: OpenCV's maps must have fewer than 32767 rows.
     sampled = cv2.remap(
         grey,
-        map_x.reshape(n * side, side),
-        map_y.reshape(n * side, side),
+        map_x.reshape(n, side * side),
+        map_y.reshape(n, side * side),
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     )

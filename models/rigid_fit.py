@@ -132,7 +132,8 @@ def _samples(
 ) -> np.ndarray:
     """RANSAC's 3-point samples (iterations, 3) of n points, each point drawn with probability
     in proportion to its weight (N,) when given (without replacement for n <= 64: Efraimidis
-    and Spirakis's keys, the smallest -ln(u) / w; with replacement above)."""
+    and Spirakis's keys, the smallest -ln(u) / w; with replacement above). A point of weight 0
+    is drawn only where fewer than 3 have weight (n <= 64), never above."""
     draws = _draws(rng, n, iterations, weights is not None)
     if weights is None:
         return np.argsort(draws, axis=1)[:, :3] if n <= 64 else draws

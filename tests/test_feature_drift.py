@@ -45,6 +45,11 @@ def test_features_on_aliased_texture_do_not_slide(moving_door):
     # stray a few pixels before its patch stops matching.
     assert n > 250
     assert worst < 4.0, f"a static feature slid {worst:.1f} px over its surface"
+    # the scene does slide features: without the check some end far from their point
+    unchecked, _ = _worst_static_slide(
+        moving_door, dataclasses.replace(FeaturesConfig(), appearance_min_similarity=-1.0)
+    )
+    assert unchecked > 6.0
 
 
 def test_the_check_leaves_good_tracks_alone(moving_door):

@@ -291,3 +291,17 @@ def test_blank_or_depthless_frames_give_empty_sets_and_recover():
     assert len(first) == 300
     lost = tracker.correct(no_depth, None)
     assert len(lost) == 0 and set(lost.lost_ids.tolist()) == set(first.ids.tolist())
+
+
+def test_patches_of_thousands_of_features():
+    from omip_py.levels.features_appearance import patch_weights, patches, similarity
+
+    grey = (np.random.default_rng(0).random((480, 640)) * 255).astype(np.uint8)
+    px = np.random.default_rng(1).uniform(10, 470, (3000, 2)).astype(np.float32)
+    p = patches(grey, px, 7)
+    assert p.shape == (3000, 225)
+    # the centre of each patch is the bilinear sample at the feature
+    assert np.allclose(p[:, 112], patches(grey, px, 0)[:, 0])
+    shifted = patches(grey, px + 3.0, 7)
+    alike = similarity(p, p, patch_weights(7))
+    assert np.allclose(alike, 1.0) and np.median(similarity(p, shifted, patch_weights(7))) < 0.3
