@@ -351,7 +351,11 @@ class JointLevel:
         pair.last_frame = bodies.frame_index
         pair.probabilities = self._posterior(pair, pair.scores, m)
         pair.history_probabilities = self._posterior(pair, pair.history_scores, m)
-        pair.type = max(JOINT_TYPES, key=lambda n: pair.probabilities[n])
+        # A tie changes nothing: a joint started level with the best model has not yet
+        # predicted better than it (the order of JOINT_TYPES would otherwise hand it the type).
+        top = max(pair.probabilities.values())
+        if pair.probabilities.get(pair.type, 0.0) < top:
+            pair.type = max(JOINT_TYPES, key=lambda n: pair.probabilities[n])
 
     def _eligible(self, pair: _Pair, name: str, m: Measurement) -> bool:
         """Whether a joint's observed range is clearly above the noise (see module docstring)."""
@@ -366,8 +370,12 @@ class JointLevel:
                 # A slide does not rotate: clear evidence of rotation rules it out. The recent
                 # rotations are summarised by their coordinate-wise median, which a single
                 # orientation flip among them does not move (the median of their angles it does).
+                # They are taken from the slide's own estimate of the reference: the first pose
+                # is one noisy sample, which may be several degrees off every later one.
                 sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
-                w = np.array([se3.log(h.D)[:3] for h in pair.history[-5:]])
+                f = _estimate(pair.filters[name])
+                ref_inv = se3.inverse(f.T_ref if f.initialized else pair.T_ref)
+                w = np.array([se3.log(h.T @ ref_inv)[:3] for h in pair.history[-5:]])
                 angle = float(np.linalg.norm(np.median(w, axis=0)))
                 return bool(angle < cfg.eligible_sigmas * sr)
             # With positions only, a path that curves significantly (the revolute filter's circle

@@ -96,6 +96,9 @@ class RevoluteFilter(JointFilter):
         ang_std = min(1.0, 2.0 * sr / spread)
         pt_std = min(2.0, 2.0 * (sp + lever * sr) / spread)
         self._start(a, p, theta, rate, ang_std, pt_std, sr, dt)
+        if self.n_restarts == 0:
+            theta0 = float(se3.log(history[0].D)[:3] @ a)
+            self._replay(history, 4, theta0, sr, self.settings.free_ang_speed)
 
     def _initialize_from_positions(self, m: Measurement, history: list[Measurement]) -> None:
         travel = self._travel(m)
