@@ -16,6 +16,7 @@ from omip_py.models.joint_filters.base import (
 )
 from omip_py.models.joint_models import (
     REVOLUTE,
+    curvature_threshold,
     fit_circle,
     fit_line,
     nearest_point_on_line,
@@ -96,9 +97,6 @@ class RevoluteFilter(JointFilter):
         ang_std = min(1.0, 2.0 * sr / spread)
         pt_std = min(2.0, 2.0 * (sp + lever * sr) / spread)
         self._start(a, p, theta, rate, ang_std, pt_std, sr, dt)
-        if self.n_restarts == 0:
-            theta0 = float(se3.log(history[0].D)[:3] @ a)
-            self._replay(history, 4, theta0, sr, self.settings.free_ang_speed)
 
     def _initialize_from_positions(self, m: Measurement, history: list[Measurement]) -> None:
         travel = self._travel(m)
@@ -112,7 +110,7 @@ class RevoluteFilter(JointFilter):
         # A circle's centre is only defined once the path curves beyond the noise: the fit's
         # gain over a line must be significant (an F-test-like criterion on the residuals).
         gain = len(pts) * (line_rms**2 - circle_rms**2) / sp**2
-        if gain < self.settings.curvature_sigmas**2:
+        if gain < curvature_threshold(self.settings.curvature_sigmas):
             return
         # A point's angle about a centre is defined only when the point is several noise sigmas
         # from it: a cloud of samples at rest fits a circle of a noise-sized radius better than
