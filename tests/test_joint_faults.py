@@ -1,0 +1,103 @@
+"""Level 3 on logged tracks: a tie, a lost orientation, a noisy first pose, a noisy straight path
+and a refitted circle, each of which used to decide a generated track wrongly."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from omip_py.levels.joints import estimate_track
+from omip_py.models import se3
+from omip_py.models.joint_filters import outlier_log_density, robust_log_likelihood
+from omip_py.models.joint_models import curvature_threshold, fit_circle, fit_line
+from omip_py.models.joint_tracks import LoggedTrackSpec, logged_track, poses_to_track
+
+
+def _spec(**kw) -> LoggedTrackSpec:
+    base = dict(
+        kind="free", positions_only=False, n=60, extent=1.0, radius=0.4, horizontal=False,
+        rot_noise_deg=1.0, pos_noise_m=0.003, outlier_rate=0.0, flip_rate=0.0, stops=0,
+        reversal=False, irregular=False, seed=0,
+    )
+    base.update(kw)
+    return LoggedTrackSpec(**base)  # type: ignore[arg-type]
+
+
+def _final_type(spec: LoggedTrackSpec) -> str:
+    g = logged_track(spec)
+    stamps = None if spec.irregular else g.stamps
+    track = poses_to_track(g.poses, spec.positions_only)
+    return estimate_track(track, stamps, refine=False).online.type
+
+
+def test_a_joint_started_level_with_the_free_motion_does_not_take_the_type():
+    # A 25-sample free path of positions whose revolute filter restarts on its last sample: a
+    # new joint starts level with the best model, and a tie was handed to the joint by the
+    # order of the types.
+    spec = _spec(positions_only=True, n=25, extent=2.05, radius=0.255, rot_noise_deg=0.58,
+                 pos_noise_m=0.00255, outlier_rate=0.02, stops=2, seed=1055650967)
+    assert _final_type(spec) == "disconnected"
+
+
+def test_a_fast_free_turn_is_not_lost_to_a_run_of_orientation_flips():
+    # A free motion turning up to 0.2 rad a sample: once the free filter lagged in rotation,
+    # every orientation was explained as a flip, only positions were taken, and the filter
+    # never found the rotation again (a revolute fitted to the end of the path won). Either a
+    # flip density that does not take an orientation some degrees off for a flip, or a restart
+    # after a run of rejected orientations, keeps the free motion; without both it is lost.
+    spec = _spec(n=33, extent=0.76, radius=0.5, rot_noise_deg=0.52, pos_noise_m=0.0028,
+                 outlier_rate=0.02, seed=579222239)
+    assert _final_type(spec) == "disconnected"
+
+
+def test_a_slide_whose_first_pose_is_degrees_off_stays_a_slide():
+    # The first pose (the reference) of this slide is 5 deg off the true one at 1.2 deg of
+    # noise. The slide's filter must learn the reference from the orientations, not take
+    # them all for flips, and its no-rotation check must measure from that estimate.
+    spec = _spec(kind="prismatic", n=68, extent=0.38, radius=0.43, rot_noise_deg=1.15,
+                 pos_noise_m=0.0072, seed=1375368936)
+    g = logged_track(spec)
+    first_err = se3.rotation_angle(se3.inverse(g.true_poses[0]) @ g.poses[0])
+    assert np.rad2deg(first_err) > 4.0
+    assert _final_type(spec) == "prismatic"
+
+
+def test_an_orientation_several_sigmas_off_is_the_model_s_error_a_half_turn_a_flip():
+    S = np.diag([np.deg2rad(1.0) ** 2] * 3 + [0.004**2] * 3)
+    log_out = outlier_log_density(6, np.deg2rad(45.0), 0.3)
+    off = np.deg2rad(5.5) / np.sqrt(3.0)
+    y = np.array([off, -off, off, 0.001, 0.0, -0.001])
+    assert robust_log_likelihood(y, S, 0.03, log_out, flip_prob=0.03)[1] == "inlier"
+    flip = np.array([np.pi, 0.0, 0.0, 0.001, 0.0, -0.001])
+    assert robust_log_likelihood(flip, S, 0.03, log_out, flip_prob=0.03)[1] == (
+        "rotation_outlier"
+    )
+
+
+def test_a_straight_noisy_path_seldom_passes_for_a_curve():
+    # The circle's gain over the line on straight paths of 30 noisy positions: the test at 2
+    # sigmas passes about as rarely as its nominal rate (4.6 %); taken with one degree of
+    # freedom (gain >= 4) it passed one path in twelve.
+    rng = np.random.default_rng(0)
+    gains = []
+    for _ in range(300):
+        a = rng.normal(size=3)
+        a /= np.linalg.norm(a)
+        pts = np.linspace(0.0, 0.1, 30)[:, None] * a + rng.normal(0.0, 0.003, (30, 3))
+        line_rms = fit_line(pts)[2]
+        circle_rms = fit_circle(pts)[4]
+        gains.append(30 * (line_rms**2 - circle_rms**2) / 0.003**2)
+    nominal = math.erfc(2.0 / math.sqrt(2.0))
+    assert np.mean(np.array(gains) >= curvature_threshold(2.0)) <= nominal + 0.015
+    assert curvature_threshold(3.0) > curvature_threshold(2.0) > 4.0
+
+
+def test_a_noisy_swing_of_positions_is_a_swing_after_its_circle_is_refitted():
+    # 76 positions with 8 mm of noise swinging 116 deg: every refit of the circle used to keep
+    # the filter's state and the fit's bounds, and the reference position, one noisy sample,
+    # was reset; the refitted filter runs through the history instead.
+    spec = _spec(kind="revolute", positions_only=True, n=76, extent=2.017, radius=0.517,
+                 rot_noise_deg=1.68, pos_noise_m=0.0082, seed=16584537)
+    assert _final_type(spec) == "revolute"
+
