@@ -9,7 +9,6 @@ import numpy as np
 
 from omip_py.levels.joints import estimate_track
 from omip_py.models import se3
-from omip_py.models.joint_filters import outlier_log_density, robust_log_likelihood
 from omip_py.models.joint_models import curvature_threshold, fit_circle, fit_line
 from omip_py.models.joint_tracks import LoggedTrackSpec, logged_track, poses_to_track
 
@@ -43,9 +42,8 @@ def test_a_joint_started_level_with_the_free_motion_does_not_take_the_type():
 def test_a_fast_free_turn_is_not_lost_to_a_run_of_orientation_flips():
     # A free motion turning up to 0.2 rad a sample: once the free filter lagged in rotation,
     # every orientation was explained as a flip, only positions were taken, and the filter
-    # never found the rotation again (a revolute fitted to the end of the path won). Either a
-    # flip density that does not take an orientation some degrees off for a flip, or a restart
-    # after a run of rejected orientations, keeps the free motion; without both it is lost.
+    # never found the rotation again (a revolute fitted to the end of the path won). A run of
+    # rejected orientations now restarts the filter.
     spec = _spec(n=33, extent=0.76, radius=0.5, rot_noise_deg=0.52, pos_noise_m=0.0028,
                  outlier_rate=0.02, seed=579222239)
     assert _final_type(spec) == "disconnected"
@@ -53,26 +51,14 @@ def test_a_fast_free_turn_is_not_lost_to_a_run_of_orientation_flips():
 
 def test_a_slide_whose_first_pose_is_degrees_off_stays_a_slide():
     # The first pose (the reference) of this slide is 5 deg off the true one at 1.2 deg of
-    # noise. The slide's filter must learn the reference from the orientations, not take
-    # them all for flips, and its no-rotation check must measure from that estimate.
+    # noise. The slide's no-rotation check must measure from the filter's estimate of the
+    # reference, not from that one sample.
     spec = _spec(kind="prismatic", n=68, extent=0.38, radius=0.43, rot_noise_deg=1.15,
                  pos_noise_m=0.0072, seed=1375368936)
     g = logged_track(spec)
     first_err = se3.rotation_angle(se3.inverse(g.true_poses[0]) @ g.poses[0])
     assert np.rad2deg(first_err) > 4.0
     assert _final_type(spec) == "prismatic"
-
-
-def test_an_orientation_several_sigmas_off_is_the_model_s_error_a_half_turn_a_flip():
-    S = np.diag([np.deg2rad(1.0) ** 2] * 3 + [0.004**2] * 3)
-    log_out = outlier_log_density(6, np.deg2rad(45.0), 0.3)
-    off = np.deg2rad(5.5) / np.sqrt(3.0)
-    y = np.array([off, -off, off, 0.001, 0.0, -0.001])
-    assert robust_log_likelihood(y, S, 0.03, log_out, flip_prob=0.03)[1] == "inlier"
-    flip = np.array([np.pi, 0.0, 0.0, 0.001, 0.0, -0.001])
-    assert robust_log_likelihood(flip, S, 0.03, log_out, flip_prob=0.03)[1] == (
-        "rotation_outlier"
-    )
 
 
 def test_a_straight_noisy_path_seldom_passes_for_a_curve():

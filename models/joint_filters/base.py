@@ -20,7 +20,6 @@ __all__ = [
     "FilterSettings",
     "Measurement",
     "outlier_log_density",
-    "flip_log_density",
     "robust_log_likelihood",
     "JointFilter",
 ]
@@ -125,18 +124,6 @@ def outlier_log_density(d: int, outlier_rot: float, outlier_pos: float) -> float
     return -float(n_rot * np.log(outlier_rot) + 3 * np.log(outlier_pos))
 
 
-def flip_log_density(w: np.ndarray) -> float:
-    """Log density, in exponential coordinates w (3,), of a rotation uniform over SO(3).
-
-    The Haar measure in exponential coordinates is ``2 (1 - cos|w|) / |w|^2 dw`` over the ball
-    of radius pi, whose total is ``8 pi^2``.
-    """
-    th = min(float(np.linalg.norm(w)), np.pi)
-    if th < 1e-4:
-        return float(-np.log(8.0 * np.pi**2))
-    return float(np.log(2.0 * (1.0 - np.cos(th)) / th**2) - np.log(8.0 * np.pi**2))
-
-
 def robust_log_likelihood(
     y: np.ndarray,
     S: np.ndarray,
@@ -168,12 +155,8 @@ def robust_log_likelihood(
     w_in = 1.0 - outlier_prob
     if y.shape[0] == 6 and flip_prob > 0:
         # An orientation alone gone wrong (a marker read from its wrong side) with the position
-        # right: the position from the model, the orientation unrelated to the true one, i.e.
-        # uniform over the rotations. (The outlier box of a gross pose, a few tens of degrees
-        # wide, would make an orientation a few sigmas off likelier a flip than a model's
-        # error: a filter whose reference or axis starts a few degrees off then takes every
-        # orientation for a flip and never corrects its rotation.)
-        l_rot_out = flip_log_density(y[:3])
+        # right: the rotation from the outlier density, the position from the model.
+        l_rot_out = log_outlier_density - outlier_log_density(3, 1.0, 1.0)
         l_pos = _log_gauss(y[3:], S[3:, 3:])[0]
         if S_jump is not None and jump_prob > 0:
             l_pos = np.logaddexp(
