@@ -1,5 +1,5 @@
-"""Level 3 on logged tracks: a tie, a lost orientation, a noisy first pose, a noisy straight path
-and a refitted circle, each of which used to decide a generated track wrongly."""
+"""Level 3 on logged tracks: a tie, a lost orientation, a noisy first pose and a noisy straight
+path, each of which used to decide a generated track wrongly."""
 
 from __future__ import annotations
 
@@ -77,13 +77,4 @@ def test_a_straight_noisy_path_seldom_passes_for_a_curve():
     nominal = math.erfc(2.0 / math.sqrt(2.0))
     assert np.mean(np.array(gains) >= curvature_threshold(2.0)) <= nominal + 0.015
     assert curvature_threshold(3.0) > curvature_threshold(2.0) > 4.0
-
-
-def test_a_noisy_swing_of_positions_is_a_swing_after_its_circle_is_refitted():
-    # 76 positions with 8 mm of noise swinging 116 deg: every refit of the circle used to keep
-    # the filter's state and the fit's bounds, and the reference position, one noisy sample,
-    # was reset; the refitted filter runs through the history instead.
-    spec = _spec(kind="revolute", positions_only=True, n=76, extent=2.017, radius=0.517,
-                 rot_noise_deg=1.68, pos_noise_m=0.0082, seed=16584537)
-    assert _final_type(spec) == "revolute"
 

@@ -518,6 +518,11 @@ class JointFilter:
         return 0.0
 
 
+def _block_std(P: np.ndarray) -> float:
+    """The largest 1-sigma of a covariance block."""
+    return float(np.sqrt(max(float(np.linalg.eigvalsh(P).max()), 0.0)))
+
+
 def _frame_dt(history: list[Measurement]) -> float:
     if len(history) >= 2 and history[-1].stamp > history[-2].stamp:
         return history[-1].stamp - history[-2].stamp

@@ -9,6 +9,7 @@ from omip_py.models.joint_filters.base import (
     FilterSettings,
     JointFilter,
     Measurement,
+    _block_std,
     _frame_dt,
     _position_noise,
     _rate_block,
@@ -36,9 +37,8 @@ class RevoluteFilter(JointFilter):
     the axis nearest the child's reference position.
 
     With positions only (3-DoF), the filter is (re-)initialised by a circle fit of the positions
-    so far, again whenever the travel has grown by a quarter since the last fit (an early arc
-    is too short for a linearised filter to find its centre), and run through the history
-    from each fit.
+    so far, again whenever the travel has grown by a quarter since the last fit: an early arc
+    is too short for a linearised filter to find its centre.
     """
 
     geometry = REVOLUTE
@@ -126,13 +126,23 @@ class RevoluteFilter(JointFilter):
         ang_std = float(np.clip(4.0 * sp / (r * span), 0.01, 1.0))
         pt_std = float(np.clip(4.0 * sp / span, 0.005, 2.0))
         theta_std = sp / max(r, 1e-3)
-        # Every fit, the first and each refit, starts the filter afresh from its circle and runs
-        # it through the history (``_replay``): the filter then knows the rate, the geometry and
-        # the reference position (one noisy sample) that the whole path determines. A refit that
-        # kept the filter's state against the fit's bounds reset the reference and left the
-        # geometry's uncertainty to a rule, and lost a few nats to the free motion at each.
-        self._start(n, p, theta, rate, ang_std, pt_std, theta_std, dt)
-        self._replay(history, 4, float(ang[1]), theta_std, self.settings.free_ang_speed)
+        rate_var = None
+        if self.initialized and self.ekf is not None:
+            # A refit while tracking keeps the filter's rate (see the prismatic filter).
+            rate, rate_var = float(self.ekf.x[5]), float(self.ekf.P[5, 5])
+            if float(np.dot(n, self.axis)) < 0:
+                rate = -rate
+            # The fit's uncertainty is a bound for the first fit of a short arc; a filter that
+            # has tracked the arc knows its geometry better, unless the refit moved it further.
+            P = self.ekf.P
+            ang_shift = float(np.arccos(min(abs(float(np.dot(n, self.axis))), 1.0)))
+            pt_shift = float(np.linalg.norm(p - nearest_point_on_line(self.point, self.axis, x0)))
+            ang_std = min(ang_std, max(_block_std(P[:2, :2]), ang_shift))
+            pt_std = min(pt_std, max(_block_std(P[2:4, 2:4]), pt_shift))
+        first = not self.initialized
+        self._start(n, p, theta, rate, ang_std, pt_std, theta_std, dt, rate_var)
+        if first:
+            self._replay(history, 4, float(ang[1]), theta_std, self.settings.free_ang_speed)
         self._fit_travel = travel
         self._extend_range(ang)
 
