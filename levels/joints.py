@@ -56,13 +56,7 @@ from omip_py.models.joint_filters import (
     RevoluteFilter,
     make_filters,
 )
-from omip_py.models.joint_models import (
-    cross,
-    curvature_threshold,
-    fit_circle,
-    fit_line,
-    nearest_point_on_line,
-)
+from omip_py.models.joint_models import cross, fit_circle, fit_line, nearest_point_on_line
 
 if TYPE_CHECKING:
     from omip_py.models.refine import RefineResult
@@ -376,13 +370,13 @@ class JointLevel:
                 # A slide does not rotate: clear evidence of rotation rules it out. The recent
                 # rotations are summarised by their coordinate-wise median, which a single
                 # orientation flip among them does not move (the median of their angles it does).
-                # They are taken from the slide's own estimate of the reference: the first pose
-                # is one noisy sample, which may be several degrees off every later one.
+                # They are measured from the median of the first five: the first pose, the
+                # reference, is one noisy sample, which may be several degrees off every later
+                # one.
                 sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
-                f = _estimate(pair.filters[name])
-                ref_inv = se3.inverse(f.T_ref if f.initialized else pair.T_ref)
-                w = np.array([se3.log(h.T @ ref_inv)[:3] for h in pair.history[-5:]])
-                angle = float(np.linalg.norm(np.median(w, axis=0)))
+                w0 = np.median([se3.log(h.D)[:3] for h in pair.history[:5]], axis=0)
+                w = np.array([se3.log(h.D)[:3] for h in pair.history[-5:]])
+                angle = float(np.linalg.norm(np.median(w, axis=0) - w0))
                 return bool(angle < cfg.eligible_sigmas * sr)
             # With positions only, a path that curves significantly (the revolute filter's circle
             # fit beat a line) over a sweep of ``min_arc_deg`` is not a slide either.
@@ -408,8 +402,7 @@ class JointLevel:
             _, _, _, ang, circle_rms = fit_circle(pts)
             sp2 = float(np.trace(pair.history[-1].R) / 3.0)
             gain = n * (line_rms**2 - circle_rms**2) / sp2
-            significant = gain >= curvature_threshold(self.config.curvature_sigmas)
-            sweep = float(np.ptp(ang)) if significant else 0.0
+            sweep = float(np.ptp(ang)) if gain >= self.config.curvature_sigmas**2 else 0.0
             pair.arc = (n, sweep)
         return pair.arc[1]
 

@@ -22,7 +22,6 @@ difference of the positions. Both take a twist ``xi`` and its Jacobian ``Xi = d 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +47,6 @@ __all__ = [
     "path_spikes",
     "fit_line",
     "fit_circle",
-    "curvature_threshold",
     "nearest_point_on_line",
 ]
 
@@ -335,20 +333,6 @@ def _circle_distances(
     h = X @ n
     radial = np.linalg.norm(X - np.outer(h, n), axis=1)
     return np.sqrt((radial - r) ** 2 + h**2)
-
-
-def curvature_threshold(sigmas: float) -> float:
-    """The gain of a circle over a line (``n (rms_line^2 - rms_circle^2) / sigma^2``) that is
-    significant at ``sigmas`` Gaussian sigmas (two-sided).
-
-    Under a straight path with Gaussian noise the gain is chi-square distributed with two degrees
-    of freedom, the circle's two parameters beyond the line's (a circle in space: centre,
-    normal and radius, 6; a line: 4), whose tail is ``exp(-gain / 2)``: the threshold is
-    ``-2 log p`` for the tail probability p of ``sigmas``. (``sigmas ** 2`` would be the
-    one-degree-of-freedom threshold: a noisy line passes 2 sigmas one time in seven.)
-    """
-    p = math.erfc(sigmas / math.sqrt(2.0))
-    return -2.0 * math.log(max(p, 1e-300))
 
 
 def nearest_point_on_line(p: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:

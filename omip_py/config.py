@@ -602,10 +602,9 @@ class JointsConfig:
     """... and, for a revolute filter on relative poses, above this rotation (deg)."""
     curvature_sigmas: float = 2.0
     """With positions only, a revolute filter starts once a circle fits the path better than a
-    line at this many sigmas of significance (before that its centre is undefined), and a path
-    curves (for ``min_arc_deg``) past the same test. The circle's gain over the line is
-    chi-square with two degrees of freedom on a straight path (``curvature_threshold``: 6.2 at
-    2 sigmas). Only a gate: the swept angle decides between a slide and a swing."""
+    line by this many noise sigmas (before that its centre is undefined), and a path curves (for
+    ``min_arc_deg``) past the same test. Only a gate: the swept angle decides between a slide and
+    a swing (a 15 deg arc of 35 cm radius under the 3 mm floor gains 3-5 sigma^2 over a line)."""
     reinit_rejections: int = 6
     """A joint filter that rejects this many measurements in a row as outliers restarts."""
     restart_margin_nats: float = 3.0

@@ -1,15 +1,12 @@
-"""Level 3 on logged tracks: a tie, a lost orientation, a noisy first pose and a noisy straight
-path, each of which used to decide a generated track wrongly."""
+"""Level 3 on logged tracks: a tie, a lost orientation and a noisy first pose, each of which used
+to decide a generated track wrongly."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from omip_py.levels.joints import estimate_track
 from omip_py.models import se3
-from omip_py.models.joint_models import curvature_threshold, fit_circle, fit_line
 from omip_py.models.joint_tracks import LoggedTrackSpec, logged_track, poses_to_track
 
 
@@ -59,22 +56,4 @@ def test_a_slide_whose_first_pose_is_degrees_off_stays_a_slide():
     first_err = se3.rotation_angle(se3.inverse(g.true_poses[0]) @ g.poses[0])
     assert np.rad2deg(first_err) > 4.0
     assert _final_type(spec) == "prismatic"
-
-
-def test_a_straight_noisy_path_seldom_passes_for_a_curve():
-    # The circle's gain over the line on straight paths of 30 noisy positions: the test at 2
-    # sigmas passes about as rarely as its nominal rate (4.6 %); taken with one degree of
-    # freedom (gain >= 4) it passed one path in twelve.
-    rng = np.random.default_rng(0)
-    gains = []
-    for _ in range(300):
-        a = rng.normal(size=3)
-        a /= np.linalg.norm(a)
-        pts = np.linspace(0.0, 0.1, 30)[:, None] * a + rng.normal(0.0, 0.003, (30, 3))
-        line_rms = fit_line(pts)[2]
-        circle_rms = fit_circle(pts)[4]
-        gains.append(30 * (line_rms**2 - circle_rms**2) / 0.003**2)
-    nominal = math.erfc(2.0 / math.sqrt(2.0))
-    assert np.mean(np.array(gains) >= curvature_threshold(2.0)) <= nominal + 0.015
-    assert curvature_threshold(3.0) > curvature_threshold(2.0) > 4.0
 

@@ -16,7 +16,6 @@ from omip_py.models.joint_filters.base import (
 )
 from omip_py.models.joint_models import (
     REVOLUTE,
-    curvature_threshold,
     fit_circle,
     fit_line,
     nearest_point_on_line,
@@ -110,7 +109,7 @@ class RevoluteFilter(JointFilter):
         # A circle's centre is only defined once the path curves beyond the noise: the fit's
         # gain over a line must be significant (an F-test-like criterion on the residuals).
         gain = len(pts) * (line_rms**2 - circle_rms**2) / sp**2
-        if gain < curvature_threshold(self.settings.curvature_sigmas):
+        if gain < self.settings.curvature_sigmas**2:
             return
         # A point's angle about a centre is defined only when the point is several noise sigmas
         # from it: a cloud of samples at rest fits a circle of a noise-sized radius better than
