@@ -370,13 +370,9 @@ class JointLevel:
                 # A slide does not rotate: clear evidence of rotation rules it out. The recent
                 # rotations are summarised by their coordinate-wise median, which a single
                 # orientation flip among them does not move (the median of their angles it does).
-                # They are measured from the median of the first five: the first pose, the
-                # reference, is one noisy sample, which may be several degrees off every later
-                # one.
                 sr = float(np.sqrt((np.trace(m.R[:3, :3]) + np.trace(pair.cov_ref[:3, :3])) / 3))
-                w0 = np.median([se3.log(h.D)[:3] for h in pair.history[:5]], axis=0)
                 w = np.array([se3.log(h.D)[:3] for h in pair.history[-5:]])
-                angle = float(np.linalg.norm(np.median(w, axis=0) - w0))
+                angle = float(np.linalg.norm(np.median(w, axis=0)))
                 return bool(angle < cfg.eligible_sigmas * sr)
             # With positions only, a path that curves significantly (the revolute filter's circle
             # fit beat a line) over a sweep of ``min_arc_deg`` is not a slide either.

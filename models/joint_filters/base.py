@@ -241,7 +241,6 @@ class JointFilter:
         self.T_ref = self.T_ref0.copy()
         self.initialized = False
         self.n_rejected = 0
-        self.n_rot_rejected = 0
         self.n_restarts = 0
         self._restarted = False
         self._window_values = np.zeros(0)
@@ -375,25 +374,19 @@ class JointFilter:
             if component == "jump":
                 assert J is not None
                 self.ekf.P = self.ekf.P + J
+            self.n_rejected = 0
             R = m.R
             if component == "rotation_outlier":
-                # A flip is a single sample: orientations rejected in a row mean that the
-                # filter's own rotation has been lost (a fast free turn), and a filter that only
-                # takes positions from then on would never find it again.
-                self.n_rot_rejected += 1
                 y, H, R = y[3:], H[3:], m.R[3:, 3:]
-            else:
-                self.n_rot_rejected = 0
-            self.n_rejected = 0
             zeros = np.zeros_like(y)
             self.ekf.update(y, lambda _x: H, lambda _x: zeros, R=R)
             self._fold()
         else:
             self.n_rejected += 1
-        if max(self.n_rejected, self.n_rot_rejected) >= self.settings.reinit_rejections:
-            self.n_rejected = self.n_rot_rejected = 0
-            self._restart(m, history)
-            self._after_start()
+            if self.n_rejected >= self.settings.reinit_rejections:
+                self.n_rejected = 0
+                self._restart(m, history)
+                self._after_start()
         self._after_correct(m, history)
         if self.initialized:
             self._extend_range(self.value)
@@ -516,7 +509,6 @@ class JointFilter:
     def rate_var(self) -> float:
         """Variance of the rate."""
         return 0.0
-
 
 def _block_std(P: np.ndarray) -> float:
     """The largest 1-sigma of a covariance block."""
