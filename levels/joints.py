@@ -355,7 +355,11 @@ class JointLevel:
         eligible = (self._eligible(pair, "prismatic", m), self._eligible(pair, "revolute", m))
         pair.probabilities = self._posterior(pair.scores, eligible)
         pair.history_probabilities = self._posterior(pair.history_scores, eligible)
-        pair.type = max(JOINT_TYPES, key=lambda n: pair.probabilities[n])
+        # A tie changes nothing: a joint started level with the best model has not yet
+        # predicted better than it (the order of JOINT_TYPES would otherwise hand it the type).
+        top = max(pair.probabilities.values())
+        if pair.probabilities.get(pair.type, 0.0) < top:
+            pair.type = max(JOINT_TYPES, key=lambda n: pair.probabilities[n])
 
     def _eligible(self, pair: _Pair, name: str, m: Measurement) -> bool:
         """Whether a joint's observed range is clearly above the noise (see module docstring)."""
