@@ -72,6 +72,11 @@ __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 _DEFAULT_DT = 1.0 / 30.0
 
 
+def _stream(seed: int, *key: int) -> np.random.SeedSequence:
+    """The random stream ``key`` of the level, independent of every other key for one seed."""
+    return np.random.SeedSequence(seed, spawn_key=key)
+
+
 class _FrameRows:
     """The rows of a frame's features (ids (N,), unique) by id."""
 
@@ -117,7 +122,12 @@ class RigidBodyLevel:
             c.max_independent_features,
             c.huber_sigma,
         )
-        self._rng = np.random.default_rng(c.seed)
+        # One random stream per consumer, all spawned from ``seed``: the camera's RANSAC, each
+        # body's RANSAC fallback and the births' fits do not move one another's draws (a birth
+        # would otherwise depend on how many samples the camera happened to draw before it).
+        self._camera_rng = np.random.default_rng(_stream(c.seed, 0))
+        self._birth_rng = np.random.default_rng(_stream(c.seed, 1))
+        self._body_rngs: dict[int, np.random.Generator] = {}
         self._history = FeatureHistory(c.history_frames)
         self._stamps: dict[int, float] = {}
         self._static = Members()
@@ -212,7 +222,7 @@ class RigidBodyLevel:
             np.asarray(features.points, dtype=float)[rows],
             np.asarray(features.covariances, dtype=float)[rows],
             extrapolated_camera(self._cameras, dt),
-            self._rng,
+            self._camera_rng,
             self.config,
         )
 
@@ -234,9 +244,17 @@ class RigidBodyLevel:
     ) -> None:
         rows = row.of(body.members.ids)
         freed = correct_body(
-            body, k, rows, z, C, prediction, dt, self._noise, self._rng, self.config
+            body, k, rows, z, C, prediction, dt, self._noise, self._body_rng(body.id), self.config
         )
         self._note_freed(freed, body.id)
+
+    def _body_rng(self, body_id: int) -> np.random.Generator:
+        rng = self._body_rngs.get(body_id)
+        if rng is None:
+            rng = self._body_rngs[body_id] = np.random.default_rng(
+                _stream(self.config.seed, 2, body_id)
+            )
+        return rng
 
     def _reset_cov(self, centre_b: np.ndarray) -> np.ndarray:
         return reset_covariance(centre_b, self.config)
@@ -300,7 +318,7 @@ class RigidBodyLevel:
             self._history,
             self._stamps,
             self.config,
-            self._rng,
+            self._birth_rng,
             known=lambda p, f: self._returning(p, f) is not None,
         )
         # The longest trajectory first: a segment of the same part that joins it has moved

@@ -98,3 +98,29 @@ def test_features_along_a_line_wait_for_more_before_founding_a_body(seed):
         births = _births_in_segment(ids, frames, pts, covs, stamps, config,
                                     np.random.default_rng(0))
         assert len(births) == expected
+
+
+
+def test_the_camera_does_not_depend_on_the_draws_of_the_births(monkeypatch):
+    """The camera's pose at every frame is the same however many random samples the births
+    drew before it: each consumer of the level's randomness (the camera, the births, each body)
+    has its own stream spawned from the seed. With one shared stream, a birth that fitted one
+    more segment moved every later camera RANSAC (and, through the camera, what was born)."""
+    from rigid_helpers import make_scene, run_level
+
+    def run(extra_draws: int):
+        real = rigid_bodies_module.find_births
+
+        def hungrier(*args, **kwargs):
+            births = real(*args, **kwargs)
+            args[5].integers(0, 1000, extra_draws)  # the births' generator drew more
+            return births
+
+        monkeypatch.setattr(rigid_bodies_module, "find_births", hungrier)
+        scene = make_scene("three", frames=60, noise_scale=3.0)  # noisy: the samples matter
+        return run_level(RigidBodyLevel(RigidBodiesConfig()), scene)
+
+    plain, hungry = run(0), run(7)
+    assert len(plain[-1].bodies) == 4  # the three parts were born
+    for x, y in zip(plain, hungry, strict=True):
+        np.testing.assert_allclose(x.T_c0_ck, y.T_c0_ck, atol=1e-12)
