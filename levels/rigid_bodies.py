@@ -423,8 +423,12 @@ class RigidBodyLevel:
             if body_id != STATIC_BODY and frame > first_frame:
                 votes[body_id] = votes.get(body_id, 0) + 1
         alive = {b.id: b for b in self._bodies}
-        best = max((v, b) for b, v in votes.items() if b in alive) if votes else None
-        if best is None or best[0] <= len(ids) // 2 or best[1] not in alive:
+        # a body retired since is no carrier
+        counted = [(v, b) for b, v in votes.items() if b in alive]
+        if not counted:
+            return None
+        best = max(counted)
+        if best[0] <= len(ids) // 2:
             return None
         return alive[best[1]]
 

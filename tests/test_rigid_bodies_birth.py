@@ -124,3 +124,13 @@ def test_the_camera_does_not_depend_on_the_draws_of_the_births(monkeypatch):
     assert len(plain[-1].bodies) == 4  # the three parts were born
     for x, y in zip(plain, hungry, strict=True):
         np.testing.assert_allclose(x.T_c0_ck, y.T_c0_ck, atol=1e-12)
+
+
+def test_a_segment_freed_from_a_retired_body_founds_its_own():
+    """Features freed from a body that has since been retired vote for no carrier: the
+    segment founds a body of its own (the vote once raised on an empty choice)."""
+    level = RigidBodyLevel(RigidBodiesConfig())
+    ids = np.arange(100, 120)
+    for i in ids.tolist():
+        level._freed_from[i] = (7, 40)  # body 7, freed at frame 40, no longer alive
+    assert level._carrier(ids, first_frame=30) is None
