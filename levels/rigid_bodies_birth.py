@@ -99,27 +99,33 @@ def _births_in_segment(
     # A segment may hold a moving part and static points around it: fit, and if the consensus is
     # static, try again on the rest. The window is chosen for the features still in play: a
     # part whose old features turned out of view has young ones only.
-    def consensus(cand: np.ndarray, w0: int) -> tuple[np.ndarray, np.ndarray, RansacResult] | None:
-        """(the features still over the window from w0, the others, their rigid consensus)."""
+    def split_still(cand: np.ndarray, w0: int) -> tuple[np.ndarray, np.ndarray]:
+        """(the features of ``cand`` still within their noise over the window from w0, the
+        ones that moved); features not tracked over the whole window are in neither."""
         both = present_all[w0, cand] & present_all[-1, cand]
         cand = cand[both]
-        # Features still within their noise over the window are set aside: any rigid fit
-        # explains them (a static consensus would swallow a part's slow features near its hinge,
-        # a moving one would take a neighbour's), and they join a body once they have moved.
         d = pts[-1, cand] - pts[w0, cand]
         S = covs[-1, cand] + covs[w0, cand]
         still = np.einsum("ni,ni->n", d, np.linalg.solve(S, d[..., None])[..., 0])
         still = still < config.gate_chi2
-        idx = cand[~still]
+        return cand[still], cand[~still]
+
+    def consensus(cand: np.ndarray, w0: int) -> tuple[np.ndarray, np.ndarray, RansacResult] | None:
+        """(the features still over the window from w0, the others, their rigid consensus)."""
+        # Features still within their noise over the window are set aside: any rigid fit
+        # explains them (a static consensus would swallow a part's slow features near its hinge,
+        # a moving one would take a neighbour's), and they join a body once they have moved.
+        still, idx = split_still(cand, w0)
         if len(idx) < config.min_features:
             return None
         fit = ransac_rigid(pts[w0, idx], pts[-1, idx], 1.0, config.ransac_iterations, rng,
                            scale=_inlier_distance(covs[w0, idx] + covs[-1, idx], config))
         if fit.n_inliers < config.min_features:
             return None
-        return cand[still], idx, fit
+        return still, idx, fit
 
-    for _ in range(config.birth_max_per_segment + 1):
+    fits = 0
+    while fits <= config.birth_max_per_segment:
         cand = np.flatnonzero(remaining)
         if len(cand) < config.min_features:
             break
@@ -143,7 +149,18 @@ def _births_in_segment(
             if moved:
                 break
         if found is None:
-            break
+            # Nothing moved rigidly over the windows of the features in play. Those still over
+            # the first window (a static majority, tracked all along) are set aside, and the
+            # rest try again over a window of their own: a part whose features came and went
+            # while it moved (detected where it was seen moving, or as its old ones turned out
+            # of view) has young features only, untracked at the start of the majority's
+            # window, and was never weighed otherwise.
+            still_ids, _ = split_still(cand, windows[0])
+            if len(still_ids) == 0:
+                break
+            remaining[still_ids] = False
+            continue
+        fits += 1
         w0, (still_ids, idx, fit), moved = found
         remaining[still_ids] = False
         p0, p1 = pts[w0, idx], pts[-1, idx]

@@ -51,3 +51,36 @@ def test_too_few_older_features_found_nothing():
     config = RigidBodiesConfig()
     ids, history, stamps, segmentation = _drawer_tracks(10, 160, young_from=26)
     assert find_births(segmentation, ids, history, stamps, config, np.random.default_rng(0)) == []
+
+
+def test_a_part_whose_features_are_all_young_founds_its_body_beside_a_still_majority():
+    """One segment (the segmenter has not split it yet): a wall tracked all along, and a part
+    whose 25 features were all detected at frame 18, where it was seen moving (or as its first
+    features turned out of view). The wall is still over its window, so nothing there moved:
+    it is set aside, and the part's features are weighed over their own window."""
+    rng = np.random.default_rng(3)
+    n_wall, n_part, young_from, frames = 300, 25, 18, 30
+    wall = np.column_stack([rng.uniform(-0.9, 0.9, n_wall), rng.uniform(-0.6, 0.6, n_wall),
+                            np.full(n_wall, 2.0)])
+    part = np.column_stack([rng.uniform(-0.2, 0.2, n_part), rng.uniform(-0.1, 0.1, n_part),
+                            np.full(n_part, 1.4)])
+    ids = np.arange(n_wall + n_part, dtype=np.int64)
+    history = FeatureHistory(frames)
+    cov = np.tile(np.eye(3) * 0.002**2, (len(ids), 1, 1))
+    for k in range(frames):
+        moved = part + AXIS * 0.005 * max(k - young_from, 0)  # 5 mm a frame from frame 18
+        pts = np.concatenate([wall, moved]) + rng.normal(0, 0.001, (len(ids), 3))
+        alive = (ids < n_wall) | (k >= young_from)
+        history.add(k, ids[alive], pts[alive], cov[alive])
+    stamps = {k: k / 30.0 for k in range(frames)}
+    segmentation = Segmentation(ids, np.zeros(len(ids), np.int64), 1)
+
+    births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
+                         np.random.default_rng(0))
+    assert len(births) == 1
+    birth = births[0]
+    assert np.all(birth.ids >= n_wall) and len(birth.ids) >= 20  # the part, not the wall
+    assert birth.first_frame == young_from
+    centre = part.mean(axis=0)
+    travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
+    assert abs(np.linalg.norm(travel) - 0.005 * (frames - 1 - young_from)) < 0.005
