@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from omip_py.compiled import compiled
+from omip_py.estimator import DepthView
 from omip_py.models import se3
 from omip_py.models.rigid_fit import (
     RansacResult,
@@ -21,20 +23,65 @@ _IRLS_ITERATIONS = 10
 """Iterations at most of the reweighted refinement (it converges in a few)."""
 
 
-def coverage_weights(points: np.ndarray, cell: float) -> np.ndarray:
+def coverage_weights(points: np.ndarray, cell: float, view: DepthView | None = None) -> np.ndarray:
     """Each point's share (N,) of the view: 1 / the number of points in its cell of the viewing
     directions (cells ``cell`` wide in x/z and y/z), so that every occupied part of the view
-    weighs alike however many features its texture holds."""
+    weighs alike however many features its texture holds.
+
+    With the frame's depth (``view``), the cells that hold no feature but see a surface count
+    too: each is given to the occupied cell nearest to it in space (its surface point against
+    the occupied cell's mean feature), so that the features of a plain wall stand for the
+    whole wall and a finely textured part in a bare room holds the share of the view it
+    covers, not nearly all of it."""
     p = np.asarray(points, dtype=float)
     if p.shape[0] == 0:
         return np.zeros(0)
     z = np.where(p[:, 2] > 1e-6, p[:, 2], 1e-6)
-    key = np.floor(p[:, :2] / z[:, None] / cell).astype(np.int64)
-    key -= key.min(axis=0)
+    absolute = np.floor(p[:, :2] / z[:, None] / cell).astype(np.int64)
+    key = absolute - absolute.min(axis=0)
     # One integer a cell (a 1-D unique is several times cheaper than a unique of rows).
     flat = key[:, 0] * (int(key[:, 1].max()) + 1) + key[:, 1]
-    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    return 1.0 / counts[inverse]
+    _, first, inverse, counts = np.unique(flat, return_index=True, return_inverse=True,
+                                          return_counts=True)
+    if view is None:
+        return 1.0 / counts[inverse]
+    sums = np.stack([np.bincount(inverse, p[:, a], counts.size) for a in range(3)], axis=1)
+    centres = sums.astype(float) / counts[:, None]
+    units = 1.0 + _unseen_cells(view, cell, absolute[first], centres)
+    return units[inverse] / counts[inverse]
+
+
+def _unseen_cells(view: DepthView, cell: float, occupied: np.ndarray, centres: np.ndarray
+                  ) -> np.ndarray:
+    """How many of the view's cells that hold no feature are nearest (in space) to each
+    occupied cell (K,); ``occupied`` (K, 2) are the occupied cells' keys, ``centres`` (K, 3)
+    their features' mean. A cell's surface point is the depth at its centre pixel; a cell
+    without valid depth there counts for none."""
+    intr = view.intrinsics
+    D = view.depth
+    h, w = D.shape
+    lo_x = int(np.floor((0.0 - intr.cx) / intr.fx / cell))
+    hi_x = int(np.floor((w - 1.0 - intr.cx) / intr.fx / cell))
+    lo_y = int(np.floor((0.0 - intr.cy) / intr.fy / cell))
+    hi_y = int(np.floor((h - 1.0 - intr.cy) / intr.fy / cell))
+    nx, ny = hi_x - lo_x + 1, hi_y - lo_y + 1
+    taken = np.zeros(nx * ny, bool)
+    inside = ((occupied[:, 0] >= lo_x) & (occupied[:, 0] <= hi_x) & (occupied[:, 1] >= lo_y)
+              & (occupied[:, 1] <= hi_y))
+    taken[(occupied[inside, 0] - lo_x) * ny + (occupied[inside, 1] - lo_y)] = True
+    free = np.flatnonzero(~taken)
+    gi, gj = free // ny + lo_x, free % ny + lo_y
+    xz, yz = (gi + 0.5) * cell, (gj + 0.5) * cell
+    u = np.clip(np.rint(intr.fx * xz + intr.cx), 0, w - 1).astype(np.intp)
+    v = np.clip(np.rint(intr.fy * yz + intr.cy), 0, h - 1).astype(np.intp)
+    zc = np.asarray(D[v, u], dtype=float)
+    seen = np.isfinite(zc) & (zc > 0)
+    if not seen.any():
+        return np.zeros(len(centres))
+    zc = zc[seen]
+    points = np.stack([xz[seen] * zc, yz[seen] * zc, zc], axis=1)
+    _, nearest = cKDTree(centres).query(points)
+    return np.bincount(nearest, minlength=len(centres)).astype(float)
 
 
 def estimate_camera_pose(
@@ -50,6 +97,7 @@ def estimate_camera_pose(
     coverage_cell: float = 0.0,
     predicted: np.ndarray | None = None,
     predicted_share: float = 1.0,
+    view: DepthView | None = None,
 ) -> RansacResult | None:
     """``T_c0_ck`` from static features known in camera0 and measured in camera k.
 
@@ -80,6 +128,8 @@ def estimate_camera_pose(
             within their gates (and ``min_inliers`` features), the refinement starts from it
             and RANSAC is not run (``rng`` advances as if it had been, so that later draws do
             not depend on it); above 1, RANSAC always runs.
+        view: the frame's depth, with which the view's cells that hold no feature count in
+            each feature's share of the view too (``coverage_weights``); or None.
 
     Returns:
         The fit (``T`` is ``T_c0_ck``) or None when the static features do not determine it.
@@ -89,7 +139,7 @@ def estimate_camera_pose(
     S = covs_ck + np.eye(3) * model_std_m**2
     std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
     scale = np.minimum(std, threshold)
-    prior = coverage_weights(points_ck, coverage_cell) if coverage_cell > 0 else None
+    prior = coverage_weights(points_ck, coverage_cell, view) if coverage_cell > 0 else None
     gate = np.sqrt(gate_chi2) * scale
     fit = None
     if predicted is not None and predicted_share <= 1.0:
@@ -103,7 +153,7 @@ def estimate_camera_pose(
         if (inliers.sum() >= max(3, min_inliers)
                 and weight[inliers].sum() >= predicted_share * weight.sum()):
             skip_ransac_draws(rng, len(P), iterations, weighted=prior is not None)
-            fit = refine_consensus(P, Q, predicted, inliers, thr2)
+            fit = refine_consensus(P, Q, predicted, inliers, thr2, prior)
     if fit is None:
         fit = ransac_rigid(points_ck, points_c0, np.sqrt(gate_chi2), iterations, rng,
                            scale=scale, weights=prior)

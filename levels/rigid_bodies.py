@@ -224,6 +224,7 @@ class RigidBodyLevel:
             extrapolated_camera(self._cameras, dt),
             self._camera_rng,
             self.config,
+            features.view,
         )
 
     def _correct_static(

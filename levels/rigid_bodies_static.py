@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from omip_py.config import RigidBodiesConfig
+from omip_py.estimator import DepthView
 from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
 from omip_py.levels.rigid_bodies_membership import Members
 
@@ -19,6 +20,7 @@ def fit_camera_pose(
     prior: np.ndarray,
     rng: np.random.Generator,
     config: RigidBodiesConfig,
+    view: DepthView | None = None,
 ) -> np.ndarray:
     """The camera pose ``T_c0_ck`` (4, 4) by RANSAC over the static body's features.
 
@@ -29,6 +31,7 @@ def fit_camera_pose(
         prior: the pose to keep when the fit fails (the extrapolated one).
         rng: seeded generator.
         config: the level's settings.
+        view: the frame's depth, which the share of the view is measured with (or None).
     """
     c = config
     fit = estimate_camera_pose(
@@ -44,6 +47,7 @@ def fit_camera_pose(
         c.camera_coverage_cell,
         predicted=prior,
         predicted_share=c.camera_predicted_share,
+        view=view if c.camera_coverage_depth else None,
     )
     return prior if fit is None else fit.T
 

@@ -222,7 +222,8 @@ def ransac_rigid(
     T = np.eye(4)
     T[:3, :3] = R[best]
     T[:3, 3] = t[best]
-    return refine_consensus(P, Q, T, inl[best], thr2)
+    return refine_consensus(P, Q, T, inl[best], thr2,
+                            None if weights is None else np.asarray(weights, dtype=float))
 
 
 def consensus(P: np.ndarray, Q: np.ndarray, T: np.ndarray, thr2: np.ndarray) -> np.ndarray:
@@ -232,7 +233,12 @@ def consensus(P: np.ndarray, Q: np.ndarray, T: np.ndarray, thr2: np.ndarray) -> 
 
 
 def refine_consensus(
-    P: np.ndarray, Q: np.ndarray, T: np.ndarray, inliers: np.ndarray, thr2: np.ndarray
+    P: np.ndarray,
+    Q: np.ndarray,
+    T: np.ndarray,
+    inliers: np.ndarray,
+    thr2: np.ndarray,
+    weights: np.ndarray | None = None,
 ) -> RansacResult:
     """RANSAC's refinement of a transform T and its consensus set ``inliers`` (N,): two rounds
     of a least-squares fit on the set and the set within the squared thresholds ``thr2`` (N,)
@@ -244,6 +250,8 @@ def refine_consensus(
         T: the transform T_a_b (4, 4) the set was found with.
         inliers: its consensus set.
         thr2: squared inlier distance (N,) of each correspondence.
+        weights: the support (N,) each correspondence lent the consensus (RANSAC's
+            ``weights``), which the fit weighs them by too; None: alike.
 
     Returns:
         The refined transform, its inliers and their rms residual.
@@ -251,7 +259,7 @@ def refine_consensus(
     for _ in range(2):
         if inliers.sum() < 3:
             break
-        T = kabsch(P[inliers], Q[inliers])
+        T = kabsch(P[inliers], Q[inliers], None if weights is None else weights[inliers])
         inliers = consensus(P, Q, T, thr2)
     if inliers.sum() == 0:
         return RansacResult(T, inliers, float("inf"))

@@ -350,6 +350,11 @@ class RigidBodiesConfig:
     feature weighs 1 / the features in its cell of viewing directions, cells this wide in x/z and
     y/z (0.1: about 50 px at fx = 525). A finely textured part holding most features in front
     of plain walls then cannot carry the camera with it when it moves; 0 counts features."""
+    camera_coverage_depth: bool = True
+    """The share of the view is measured on the depth image too: a cell of the view that holds
+    no feature but sees a surface is counted for the occupied cell nearest to it in space, so
+    that a few features on plain walls weigh as much of the view as the walls cover (a
+    textured part in a bare room holds most features, not most of the view)."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -128,6 +128,19 @@ class FeaturePrediction:
 
 
 @dataclass(frozen=True)
+class DepthView:
+    """One frame's depth image with its camera: the scene's geometry, textured or not.
+
+    Attributes:
+        depth: (H, W) float32 depth in metres, NaN where invalid (the frame's own array).
+        intrinsics: its camera.
+    """
+
+    depth: np.ndarray
+    intrinsics: CameraIntrinsics
+
+
+@dataclass(frozen=True)
 class FeatureSet:
     """Level 1's output for one frame: the features alive in it.
 
@@ -141,6 +154,9 @@ class FeatureSet:
         off_prediction: (N,) bool, True where the feature was found away from its prediction.
         new_ids: ids detected in this frame (M,).
         lost_ids: ids alive in the previous frame and lost in this one (L,).
+        view: the frame's depth image and camera (``DepthView``): the surfaces of the view,
+            textured or not, that the level above weighs its camera consensus by; None when
+            not given.
     """
 
     frame_index: int
@@ -153,6 +169,7 @@ class FeatureSet:
     off_prediction: np.ndarray
     new_ids: np.ndarray
     lost_ids: np.ndarray
+    view: DepthView | None = None
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])

@@ -129,3 +129,74 @@ def test_compiled_kabsch_matches_the_svd_formulation():
     flat[:, 2] = 0.0
     mirrored = flat * np.array([1.0, 1.0, -1.0])
     assert np.linalg.det(kabsch(flat, mirrored)[:3, :3]) > 0
+
+
+def _bare_room(rng: np.random.Generator, moved: float = 0.0):
+    """A plain wall 2.5 m away filling the view, with 12 features, and a finely textured part
+    1.5 m away covering a tenth of the image, with 250 features; the part is pulled ``moved``
+    (m) towards the camera. Returns the features in camera0, in camera k (the camera has not
+    moved), their covariances and camera k's depth image."""
+    from omip_py.estimator import CameraIntrinsics, DepthView
+
+    intr = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
+    depth = np.full((480, 640), 2.5, np.float32)
+    depth[160:320, 220:420] = 1.5 - moved
+    wall_uv = np.column_stack([rng.uniform(0, 639, 40), rng.uniform(0, 479, 40)])
+    outside = ~((wall_uv[:, 0] >= 210) & (wall_uv[:, 0] < 430) & (wall_uv[:, 1] >= 150)
+                & (wall_uv[:, 1] < 330))
+    wall_uv = wall_uv[outside][:12]
+    part_uv = np.column_stack([rng.uniform(222, 418, 250), rng.uniform(162, 318, 250)])
+    wall = intr.backproject(wall_uv, np.full(len(wall_uv), 2.5))
+    part = intr.backproject(part_uv, np.full(len(part_uv), 1.5))
+    points_c0 = np.vstack([wall, part])
+    points_ck = np.vstack([wall, part + np.array([0.0, 0.0, -moved])])
+    points_ck = points_ck + rng.normal(0.0, 0.002, points_ck.shape)
+    covs = np.tile(np.eye(3) * 0.002**2, (len(points_ck), 1, 1))
+    return points_c0, points_ck, covs, DepthView(depth, intr), len(wall)
+
+
+def test_a_plain_wall_weighs_as_much_of_the_view_as_it_covers():
+    # 12 features on the wall (nine tenths of the view) against 250 on the part (a tenth):
+    # counted by the cells their features occupy, the part outweighs the wall; with the depth,
+    # the wall's empty cells count for the wall's features.
+    _, points, _, view, n_wall = _bare_room(np.random.default_rng(1))
+    by_features = coverage_weights(points, 0.1)
+    by_view = coverage_weights(points, 0.1, view)
+    assert by_features[n_wall:].sum() > by_features[:n_wall].sum()
+    share = by_view[:n_wall].sum() / by_view.sum()
+    assert share > 0.75, share
+    # without depth the weights are the cell counts, as before
+    np.testing.assert_array_equal(coverage_weights(points, 0.1, None), by_features)
+
+
+def test_a_part_in_a_bare_room_does_not_carry_the_camera():
+    # The part pulled 4 cm: RANSAC's consensus and its refinement go by the share of the view,
+    # measured on the depth; by the features' cells alone, the camera follows the part.
+    for seed in range(5):
+        rng = np.random.default_rng(10 + seed)
+        points_c0, points_ck, covs, view, _ = _bare_room(rng, moved=0.04)
+        for with_view, follows in ((True, False), (False, True)):
+            fit = estimate_camera_pose(points_c0, points_ck, covs, 0.02, 200,
+                                       np.random.default_rng(seed), 10, 11.34, 0.002,
+                                       coverage_cell=0.1, view=view if with_view else None)
+            assert fit is not None
+            moved, _ = se3.pose_error(fit.T, np.eye(4))
+            assert (moved > 0.02) == follows, (seed, with_view, moved)
+
+
+def test_a_part_that_has_barely_moved_drags_the_camera_by_its_share_of_the_view():
+    # The part pulled 3 mm, inside every feature's gate: the prediction's consensus holds all
+    # features, and the fit weighs them by their share of the view. Measured on the depth, the
+    # part is a tenth of the view and the camera moves by a fraction of its travel; by the
+    # features' cells alone, by most of it.
+    moved = {}
+    for with_view in (True, False):
+        rng = np.random.default_rng(2)
+        points_c0, points_ck, covs, view, _ = _bare_room(rng, moved=0.003)
+        fit = estimate_camera_pose(points_c0, points_ck, covs, 0.02, 200,
+                                   np.random.default_rng(0), 10, 11.34, 0.002, coverage_cell=0.1,
+                                   predicted=np.eye(4), predicted_share=0.95,
+                                   view=view if with_view else None)
+        assert fit is not None
+        moved[with_view] = se3.pose_error(fit.T, np.eye(4))[0]
+    assert moved[True] < 0.0015 and moved[False] > 0.0025, moved

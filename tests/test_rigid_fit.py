@@ -76,3 +76,23 @@ def test_weighted_ransac_draws_points_by_their_weight():
         assert expected - 0.05 < share <= expected + 0.02, (n, share, expected)
         uniform = _samples(np.random.default_rng(0), n, 4000)
         assert abs(np.isin(uniform, np.arange(10)).mean() - 10 / n) < 0.02
+
+
+def test_the_refinement_of_a_weighted_consensus_weighs_it_alike():
+    """RANSAC's refinement fits its consensus by the same support the consensus was counted
+    with: a few heavy correspondences (the share of the view of a plain wall's features) are
+    not outvoted in the least-squares fit by many light ones that moved a little."""
+    from omip_py.models.rigid_fit import kabsch, refine_consensus
+
+    rng = np.random.default_rng(4)
+    P = rng.uniform(-1.0, 1.0, (120, 3)) + np.array([0.0, 0.0, 2.0])
+    Q = P.copy()
+    Q[20:] += np.array([0.004, 0.0, 0.0])  # 100 light points moved 4 mm, inside the gate
+    w = np.where(np.arange(120) < 20, 1.0, 0.02)
+    thr2 = np.full(120, 0.01**2)
+    inliers = np.ones(120, bool)
+    fit = refine_consensus(P, Q, np.eye(4), inliers, thr2, w)
+    np.testing.assert_allclose(fit.T, kabsch(P, Q, w), atol=1e-12)
+    assert np.linalg.norm(fit.T[:3, 3]) < 0.002  # the heavy points hold the fit
+    alike = refine_consensus(P, Q, np.eye(4), inliers, thr2)
+    assert np.linalg.norm(alike.T[:3, 3]) > 0.003  # counted alike, the light ones carry it
