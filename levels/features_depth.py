@@ -41,10 +41,11 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     Returns:
         (H, W) uint8, 255 where trackable and 0 elsewhere.
     """
-    # Compiled passes over preallocated images (``_trackable``): this runs on every pixel of
-    # every frame. Their float32 arithmetic is that of the OpenCV calls they replace (inRange,
-    # dilate, morphological gradient, addWeighted, compare against float32 thresholds, a
-    # square erosion), pixel for pixel.
+    # One compiled pass down the image over a few rows of scratch (``_trackable_rows``): this
+    # runs on every pixel of every frame, and whole-image scratch images fell out of the cache
+    # between their passes. Its float32 arithmetic is that of the OpenCV calls it replaces
+    # (inRange, dilate, morphological gradient, addWeighted, compare against float32
+    # thresholds, a square erosion), pixel for pixel.
     return _trackable(
         np.ascontiguousarray(depth, dtype=np.float32),
         np.float32(config.depth_min_m),
@@ -59,22 +60,21 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
 _workspaces = threading.local()
 
 
-def _workspace(shape: tuple[int, int]) -> dict[str, np.ndarray]:
-    """Scratch images of one shape for ``_trackable``, kept per thread: fresh ones each frame
-    cost more in page faults than the passes over them."""
-    cache = getattr(_workspaces, "by_shape", None)
+def _workspace(width: int) -> dict[str, np.ndarray]:
+    """Scratch rows of one image width for ``_trackable``, kept per thread: a few rows, which
+    stay in the cache, instead of whole images."""
+    cache = getattr(_workspaces, "by_width", None)
     if cache is None:
-        cache = _workspaces.by_shape = {}
-    ws = cache.get(shape)
+        cache = _workspaces.by_width = {}
+    ws = cache.get(width)
     if ws is None:
-        h, w = shape
-        ws = {name: np.empty(shape, np.float32) for name in ("z", "grown", "top", "low")}
-        ws["rows"] = np.empty(shape, np.float32)
-        ws["good"] = np.empty(shape, np.uint8)
-        ws["run"] = np.empty((h, w + 1), np.int32)
-        ws["along"] = np.empty((h + 1, w), np.int32)
+        ws = {name: np.empty((3, width), np.float32)
+              for name in ("z", "z_max", "filled", "top", "low")}
+        ws["good"] = np.empty(width, np.uint8)
+        ws["across"] = np.empty(width, np.uint8)
+        ws["down"] = np.empty(width, np.int32)
         cache.clear()
-        cache[shape] = ws
+        cache[width] = ws
     return ws
 
 
@@ -83,24 +83,12 @@ def _trackable(
     edge_abs: np.float32, r: int,
     border: int,
 ) -> np.ndarray:
-    """``trackable_mask`` on a float32 depth image (see there); thresholds as float32.
-
-    A sequence of compiled passes called from here (called from one compiled function, the
-    3x3 extremes were no longer vectorised)."""
-    ws = _workspace(depth.shape)
-    z, grown, top, low, rows = ws["z"], ws["grown"], ws["top"], ws["low"], ws["rows"]
-    _in_range(depth, lo, hi, z)
-    # Structured-light sensors drop scattered single pixels (2 % of a frame, changing every
-    # frame): fill each from its largest valid 3x3 neighbour so that only holes wider than 3x3
-    # count as invalid. Masking every dropout (dilated) would leave a third of the image.
-    _extreme3(z, True, rows, grown)
-    _fill(z, grown, depth, lo, hi)
-    # Unfilled pixels are 0, so every boundary of a wide hole is a large jump, i.e. an edge.
-    _extreme3(z, True, rows, top)
-    _extreme3(z, False, rows, low)
-    _edge_free(z, top, low, minus_noise, edge_abs, ws["good"])
+    """``trackable_mask`` on a float32 depth image (see there); thresholds as float32."""
+    ws = _workspace(depth.shape[1])
     out = np.zeros(depth.shape, np.uint8)
-    _erode(ws["good"], r, ws["run"], ws["along"], out)
+    _trackable_rows(depth, lo, hi, minus_noise, edge_abs, r, ws["z"], ws["z_max"],
+                    ws["filled"], ws["top"], ws["low"], ws["good"], ws["across"], ws["down"],
+                    out)
     if border > 0:
         out[:border, :] = 0
         out[-border:, :] = 0
@@ -110,114 +98,92 @@ def _trackable(
 
 
 @compiled()
-def _extreme3(a: np.ndarray, largest: bool, rows: np.ndarray, out: np.ndarray) -> None:
-    """Max (or min) of each pixel's 3x3 neighbourhood within the image into ``out`` (cv2.dilate
-    or erode with a 3x3 square and the default border, which leaves the outside out); ``rows``
-    is scratch of a's shape."""
-    h, w = a.shape
-    for y in range(h):
-        src, dst = a[y], rows[y]
-        left, mid, right, inner = src[: w - 2], src[1 : w - 1], src[2:], dst[1 : w - 1]
-        # Slices from zero: the form in which these loops are vectorised.
-        if largest:
-            for x in range(w - 2):
-                inner[x] = max(left[x], mid[x], right[x])
-            dst[0] = max(src[0], src[min(1, w - 1)])
-            dst[w - 1] = max(src[max(w - 2, 0)], src[w - 1])
-        else:
-            for x in range(w - 2):
-                inner[x] = min(left[x], mid[x], right[x])
-            dst[0] = min(src[0], src[min(1, w - 1)])
-            dst[w - 1] = min(src[max(w - 2, 0)], src[w - 1])
-    for y in range(h):
-        up, mid, down, dst = rows[max(y - 1, 0)], rows[y], rows[min(y + 1, h - 1)], out[y]
-        if largest:
-            for x in range(w):
-                dst[x] = max(up[x], mid[x], down[x])
-        else:
-            for x in range(w):
-                dst[x] = min(up[x], mid[x], down[x])
+def _row_max3(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst: the max of each element of the row ``src`` and its neighbours within the row."""
+    w = src.shape[0]
+    left, mid, right, inner = src[: w - 2], src[1 : w - 1], src[2:], dst[1 : w - 1]
+    # Slices from zero: the form in which these loops are vectorised.
+    for x in range(w - 2):
+        inner[x] = max(left[x], mid[x], right[x])
+    dst[0] = max(src[0], src[min(1, w - 1)])
+    dst[w - 1] = max(src[max(w - 2, 0)], src[w - 1])
 
 
 @compiled()
-def _in_range(depth: np.ndarray, lo: np.float32, hi: np.float32, z: np.ndarray) -> None:
-    """z: the depth where within [lo, hi] (NaN fails), else 0."""
+def _row_min3(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst: the min of each element of the row ``src`` and its neighbours within the row."""
+    w = src.shape[0]
+    left, mid, right, inner = src[: w - 2], src[1 : w - 1], src[2:], dst[1 : w - 1]
+    for x in range(w - 2):
+        inner[x] = min(left[x], mid[x], right[x])
+    dst[0] = min(src[0], src[min(1, w - 1)])
+    dst[w - 1] = min(src[max(w - 2, 0)], src[w - 1])
+
+
+@compiled()
+def _trackable_rows(
+    depth: np.ndarray, lo: np.float32, hi: np.float32, minus_noise: np.float32,
+    edge_abs: np.float32, r: int, z: np.ndarray, z_max: np.ndarray, filled: np.ndarray,
+    top: np.ndarray, low: np.ndarray, good: np.ndarray, across: np.ndarray, down: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The mask into ``out`` (H, W) uint8 zeros, in one pass down the image that keeps three
+    rows of each stage ((3, W) rings indexed by row modulo 3): row y's depth in range, row
+    y - 1 filled, row y - 2 tested for an edge and eroded.
+
+    Its float32 arithmetic is that of the OpenCV calls it replaces (inRange, dilate,
+    morphological gradient, addWeighted, compare against float32 thresholds, a square erosion
+    with the outside counting as an edge), pixel for pixel:
+    - z: the depth where within [lo, hi] (NaN fails), else 0;
+    - filled: z, or where out of range the largest z of the 3x3 neighbourhood within the image
+      (isolated dropouts filled; the 3x3 extremes are taken along the row, then across rows);
+    - good: the filled depth positive and its 3x3 range minus the noise allowance
+      (``minus_noise`` z^2) within ``edge_abs``;
+    - out: 255 where the whole (2r + 1) square around is good and inside the image: ``across``
+      marks the row's pixels whose run of good pixels spans the square's width, ``down`` counts
+      the consecutive rows so marked at each column.
+    """
     h, w = depth.shape
-    nil = np.float32(0.0)
-    for y in range(h):
-        d, zy = depth[y], z[y]
-        for x in range(w):
-            zy[x] = d[x] if (d[x] >= lo) & (d[x] <= hi) else nil  # NaN fails the range
-
-
-@compiled()
-def _fill(
-    z: np.ndarray, grown: np.ndarray, depth: np.ndarray, lo: np.float32, hi: np.float32
-) -> None:
-    """Pixels of ``depth`` out of range take ``grown`` (in place in z, which ``_in_range`` made:
-    the depth where in range, else 0)."""
-    h, w = z.shape
-    nil = np.float32(0.0)
-    if lo > nil:
-        # z is positive exactly where the depth is in range: a select the loop vectorises
-        for y in range(h):
-            zy, gy = z[y], grown[y]
-            for x in range(w):
-                zy[x] = zy[x] if zy[x] > nil else gy[x]
-        return
-    for y in range(h):
-        d, zy, gy = depth[y], z[y], grown[y]
-        for x in range(w):
-            zy[x] = zy[x] if (d[x] >= lo) & (d[x] <= hi) else gy[x]
-
-
-@compiled()
-def _edge_free(
-    z: np.ndarray, top: np.ndarray, low: np.ndarray, minus_noise: np.float32,
-    edge_abs: np.float32,
-    good: np.ndarray,
-) -> None:
-    """good: 1 where the depth is positive and its 3x3 range minus the noise allowance is within
-    ``edge_abs`` (cv2.addWeighted's float32 arithmetic), else 0."""
-    h, w = z.shape
     one, nil = np.float32(1.0), np.float32(0.0)
-    for y in range(h):
-        zy, ty, ly, gy = z[y], top[y], low[y], good[y]
-        for x in range(w):
-            v = zy[x]
-            excess = (ty[x] - ly[x]) * one + (v * v) * minus_noise + nil
-            gy[x] = 1 if (excess <= edge_abs and v > nil) else 0
-
-
-@compiled()
-def _erode(
-    good: np.ndarray, r: int, run: np.ndarray, along: np.ndarray, out: np.ndarray
-) -> None:
-    """out: 255 where every pixel of the (2r + 1) square around is good and inside the image (a
-    square erosion, the outside counting as an edge), else left 0: along the rows and then the
-    columns, by counts of good pixels over the window from running sums (``run`` (H, W + 1)
-    and ``along`` (H + 1, W) scratch)."""
-    h, w = good.shape
-    for y in range(h):
-        g, c = good[y], run[y]
-        c[0] = 0
-        for x in range(w):
-            c[x + 1] = c[x] + g[x]
     width = 2 * r + 1
-    along[0, :] = 0
-    for y in range(h):
-        c, a_prev, a_next = run[y], along[y], along[y + 1]
-        for x in range(w):
-            a_next[x] = a_prev[x]
-        if w + 1 - width <= 0:
-            continue
-        ahead, behind, inner = c[width:], c[: w + 1 - width], a_next[r : w - r]
-        for x in range(w + 1 - width):
-            inner[x] += 1 if ahead[x] - behind[x] == width else 0
-    for y in range(r, h - r):
-        ahead, behind, o = along[y + r + 1], along[y - r], out[y]
-        for x in range(w):
-            o[x] = 255 if ahead[x] - behind[x] == width else 0
+    down[:] = 0
+    for y in range(h + 2):
+        if y < h:
+            d, zy = depth[y], z[y % 3]
+            for x in range(w):
+                zy[x] = d[x] if (d[x] >= lo) & (d[x] <= hi) else nil  # NaN fails the range
+            _row_max3(zy, z_max[y % 3])
+        yf = y - 1
+        if 0 <= yf < h:
+            up, mid, dn = z_max[max(yf - 1, 0) % 3], z_max[yf % 3], z_max[min(yf + 1, h - 1) % 3]
+            d, zy, f = depth[yf], z[yf % 3], filled[yf % 3]
+            for x in range(w):
+                grown = max(up[x], mid[x], dn[x])
+                f[x] = zy[x] if (d[x] >= lo) & (d[x] <= hi) else grown
+            _row_max3(f, top[yf % 3])
+            _row_min3(f, low[yf % 3])
+        yg = y - 2
+        if 0 <= yg < h:
+            t0, t1, t2 = top[max(yg - 1, 0) % 3], top[yg % 3], top[min(yg + 1, h - 1) % 3]
+            l0, l1, l2 = low[max(yg - 1, 0) % 3], low[yg % 3], low[min(yg + 1, h - 1) % 3]
+            f = filled[yg % 3]
+            for x in range(w):
+                v = f[x]
+                z_range = max(t0[x], t1[x], t2[x]) - min(l0[x], l1[x], l2[x])
+                excess = z_range * one + (v * v) * minus_noise + nil
+                good[x] = 1 if (excess <= edge_abs and v > nil) else 0
+            across[:] = 0
+            run = 0
+            for x in range(w):
+                run = run + 1 if good[x] else 0
+                if run >= width:
+                    across[x - r] = 1
+            for x in range(w):
+                down[x] = down[x] + 1 if across[x] else 0
+            if yg >= 2 * r:
+                o = out[yg - r]
+                for x in range(w):
+                    o[x] = 255 if down[x] >= width else 0
 
 
 def robust_depth(

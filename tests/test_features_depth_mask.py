@@ -107,3 +107,14 @@ def test_robust_depth_is_the_numpy_one(seed):
     assert 0.2 < ok_ref.mean() < 0.95
     np.testing.assert_array_equal(ok, ok_ref)
     np.testing.assert_array_equal(z, z_ref)
+
+
+@pytest.mark.parametrize("shape", [(96, 9), (9, 128), (15, 15), (16, 17), (1, 40), (40, 1)])
+def test_mask_near_the_erosion_square_is_the_opencv_one(shape):
+    # Images about the size of the erosion square (15 x 15) and single rows or columns: the
+    # ends of the one-pass mask, whose rows lag two behind its depth rows.
+    c = dataclasses.replace(FeaturesConfig(), depth_edge_dilate_px=7, border_px=0)
+    depth = np.ascontiguousarray(_depth(3)[: shape[0], : shape[1]])
+    np.testing.assert_array_equal(trackable_mask(depth, c), _opencv_mask(depth, c))
+    c = dataclasses.replace(c, depth_edge_dilate_px=1)
+    np.testing.assert_array_equal(trackable_mask(depth, c), _opencv_mask(depth, c))
