@@ -38,6 +38,7 @@ from omip_py.levels.features_allocation import (
 )
 from omip_py.levels.features_allocation import warm_up as warm_up_cells
 from omip_py.levels.features_appearance import patch_weights, patches, similarity
+from omip_py.levels.features_appearance import warm_up as warm_up_appearance
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
 from omip_py.levels.features_depth import (
     backproject_covariance,
@@ -107,6 +108,7 @@ class FeatureTracker:
         warm_up_corners()
         warm_up_cells()
         warm_up_depth()
+        warm_up_appearance()
         self.reset()
 
     def reset(self) -> None:
@@ -118,7 +120,7 @@ class FeatureTracker:
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
         side = 2 * self.config.appearance_radius_px + 1
-        self._templates = np.zeros((0, side * side), np.float32)
+        self._templates = np.zeros((0, side * side), np.uint8)
         self._evidence = np.zeros(0)
         self._residual_sigma = math.inf
         self._image_sigma: float | None = None

@@ -18,6 +18,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from omip_py.compiled import compiled
+
 
 def patch_weights(radius: int) -> np.ndarray:
     """Gaussian weights (P,) over a (2r+1)^2 patch, sigma r/2, summing to 1."""
@@ -29,12 +31,12 @@ def patch_weights(radius: int) -> np.ndarray:
 
 
 def patches(grey: np.ndarray, pixels: np.ndarray, radius: int) -> np.ndarray:
-    """Bilinearly sampled square patches (N, (2r+1)^2) of ``grey`` centred at ``pixels`` (N, 2)
-    (sub-pixel; replicated at the border), as float32."""
+    """Bilinearly sampled square patches (N, (2r+1)^2) of ``grey`` (uint8) centred at ``pixels``
+    (N, 2) (sub-pixel; replicated at the border), as uint8 (the grey levels OpenCV rounds to)."""
     n = pixels.shape[0]
     side = 2 * radius + 1
     if n == 0:
-        return np.zeros((0, side * side), np.float32)
+        return np.zeros((0, side * side), np.uint8)
     offs = np.arange(-radius, radius + 1, dtype=np.float32)
     px = np.asarray(pixels, np.float32)
     map_x = (px[:, 0, None, None] + offs[None, None, :]).repeat(side, axis=1)
@@ -47,19 +49,50 @@ def patches(grey: np.ndarray, pixels: np.ndarray, radius: int) -> np.ndarray:
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     )
-    return sampled.reshape(n, side * side).astype(np.float32)
+    return sampled.reshape(n, side * side)
 
 
 def similarity(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Weighted zero-mean normalised cross-correlation (N,) of patches ``a`` and ``b`` (N, P),
-    in [-1, 1]; 0 where either patch is flat."""
-    a = a.astype(float)
-    b = b.astype(float)
-    a = a - (a @ weights)[:, None]
-    b = b - (b @ weights)[:, None]
-    num = (a * b) @ weights
-    den = np.sqrt(((a * a) @ weights) * ((b * b) @ weights))
-    out = np.zeros(a.shape[0])
-    ok = den > 1e-12
-    out[ok] = num[ok] / den[ok]
+    in [-1, 1]; 0 where either patch is flat (weighted variance product at most 1e-12).
+
+    One compiled pass a patch pair, in float64: the weighted means, then the weighted sums of
+    the centred products (the numpy formulation, ``((a - a @ w) * (b - b @ w)) @ w`` over the
+    square root of the variances' product, summed in another order)."""
+    a = np.ascontiguousarray(a)
+    b = np.ascontiguousarray(b)
+    if a.shape != b.shape or a.ndim != 2 or weights.shape != (a.shape[1],):
+        raise ValueError(f"patches {a.shape} and {b.shape} with weights {weights.shape}")
+    out = np.empty(a.shape[0])
+    _similarity(a, b, np.ascontiguousarray(weights, dtype=np.float64), out)
     return out
+
+
+@compiled()
+def _similarity(a: np.ndarray, b: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """``similarity`` into ``out`` (N,)."""
+    n, p = a.shape
+    for k in range(n):
+        ak, bk = a[k], b[k]
+        ma = 0.0
+        mb = 0.0
+        for i in range(p):
+            ma += np.float64(ak[i]) * w[i]
+            mb += np.float64(bk[i]) * w[i]
+        sab = 0.0
+        saa = 0.0
+        sbb = 0.0
+        for i in range(p):
+            da = np.float64(ak[i]) - ma
+            db = np.float64(bk[i]) - mb
+            sab += (da * db) * w[i]
+            saa += (da * da) * w[i]
+            sbb += (db * db) * w[i]
+        den = np.sqrt(saa * sbb)
+        out[k] = sab / den if den > 1e-12 else 0.0
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled pass now rather than on the first frame."""
+    w = patch_weights(1)
+    similarity(np.zeros((1, 9), np.uint8), np.ones((1, 9), np.uint8), w)

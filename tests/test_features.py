@@ -305,3 +305,34 @@ def test_patches_of_thousands_of_features():
     shifted = patches(grey, px + 3.0, 7)
     alike = similarity(p, p, patch_weights(7))
     assert np.allclose(alike, 1.0) and np.median(similarity(p, shifted, patch_weights(7))) < 0.3
+
+
+def _numpy_similarity(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The appearance score in numpy: weighted zero-mean normalised cross-correlation."""
+    a, b = a.astype(float), b.astype(float)
+    a = a - (a @ weights)[:, None]
+    b = b - (b @ weights)[:, None]
+    num = (a * b) @ weights
+    den = np.sqrt(((a * a) @ weights) * ((b * b) @ weights))
+    return np.where(den > 1e-12, num / np.where(den > 1e-12, den, 1.0), 0.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_similarity_is_the_numpy_one(seed):
+    from omip_py.levels.features_appearance import patch_weights, patches, similarity
+
+    rng = np.random.default_rng(seed)
+    grey = (rng.random((120, 160)) * 255).astype(np.uint8)
+    px = rng.uniform(-5, 165, (400, 2)).astype(np.float32)
+    p = patches(grey, px, 7)
+    # the same patches a little later: moved, brightened, noisy; some flat, some inverted
+    q = patches(grey, px + rng.normal(0, 0.7, px.shape).astype(np.float32), 7).astype(float)
+    q = np.clip(1.2 * q + 10 + rng.normal(0, 4, q.shape), 0, 255).astype(np.uint8)
+    p[:20] = 17
+    q[20:40] = 200
+    q[40:60] = 255 - p[40:60]
+    w = patch_weights(7)
+    got, expected = similarity(p, q, w), _numpy_similarity(p, q, w)
+    assert np.all(np.abs(got[:40]) < 1e-9) and np.all(got[40:60] < -0.99)
+    assert 0.2 < np.median(got) < 0.99
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
