@@ -40,6 +40,7 @@ from omip_py.levels.features_allocation import warm_up as warm_up_cells
 from omip_py.levels.features_appearance import patch_weights, patches, similarity
 from omip_py.levels.features_appearance import warm_up as warm_up_appearance
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
+from omip_py.levels.features_density import warm_up as warm_up_density
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
@@ -109,6 +110,7 @@ class FeatureTracker:
         warm_up_cells()
         warm_up_depth()
         warm_up_appearance()
+        warm_up_density()
         self.reset()
 
     def reset(self) -> None:

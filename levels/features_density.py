@@ -8,8 +8,8 @@ features, never among the candidates themselves (``existing_counts``).
 
 ``depth_normalised`` maps camera-frame points to (x/z, y/z, ln z): a sphere of radius r there is,
 to first order, a sphere of radius r * z around a point at depth z -- a radius that grows with
-depth like the sensor's footprint -- and stays symmetric, so one fixed-radius KD-tree query
-serves every point.
+depth like the sensor's footprint -- and stays symmetric, so one fixed radius serves every
+point.
 """
 
 from __future__ import annotations
@@ -19,12 +19,15 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from omip_py.compiled import compiled
+
 __all__ = [
     "density_threshold",
     "depth_normalised",
     "neighbour_pairs",
     "cull_over_dense",
     "existing_counts",
+    "warm_up",
 ]
 
 
@@ -42,13 +45,52 @@ def depth_normalised(points: np.ndarray) -> np.ndarray:
 
 
 def neighbour_pairs(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (P, 2) of points (N, 3) closer than ``radius``, and the counts (N,) of eq. 12."""
+    """Pairs (P, 2) of points (N, 3) closer than ``radius``, and the counts (N,) of eq. 12.
+
+    The pairs (i < j, in lexicographic order) are those of ``cKDTree.query_pairs``: a squared
+    distance, summed over x, y and z in that order, at most ``radius**2``. A few hundred
+    features a frame are tested pair by pair in one compiled pass, in less time than a tree
+    takes to build."""
     n = points.shape[0]
     if n == 0:
         return np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray").astype(np.int64)
-    counts = 1 + np.bincount(pairs.ravel(), minlength=n)
+    p = np.ascontiguousarray(points, dtype=np.float64).reshape(n, 3)
+    counts = np.ones(n, np.int64)
+    total = _close_counts(p, float(radius) * float(radius), counts)
+    pairs = np.empty((total, 2), np.int64)
+    _close_pairs(p, float(radius) * float(radius), pairs)
     return pairs, counts
+
+
+@compiled()
+def _close_counts(p: np.ndarray, r2: float, counts: np.ndarray) -> int:
+    """counts[i] += the points within sqrt(r2) of point i (itself not); returns the pairs."""
+    n = p.shape[0]
+    total = 0
+    for i in range(n):
+        xi, yi, zi = p[i, 0], p[i, 1], p[i, 2]
+        for j in range(i + 1, n):
+            dx, dy, dz = xi - p[j, 0], yi - p[j, 1], zi - p[j, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                counts[i] += 1
+                counts[j] += 1
+                total += 1
+    return total
+
+
+@compiled()
+def _close_pairs(p: np.ndarray, r2: float, pairs: np.ndarray) -> None:
+    """pairs: every (i, j), i < j, within sqrt(r2), in lexicographic order."""
+    n = p.shape[0]
+    k = 0
+    for i in range(n):
+        xi, yi, zi = p[i, 0], p[i, 1], p[i, 2]
+        for j in range(i + 1, n):
+            dx, dy, dz = xi - p[j, 0], yi - p[j, 1], zi - p[j, 2]
+            if dx * dx + dy * dy + dz * dz <= r2:
+                pairs[k, 0] = i
+                pairs[k, 1] = j
+                k += 1
 
 
 def cull_over_dense(
@@ -127,3 +169,8 @@ def existing_counts(
     counts = 1 + tree.query_ball_point(candidates, radius, return_length=True).astype(np.int64)
     _, own = neighbour_pairs(existing, radius)
     return counts, counts <= density_threshold(own, factor)
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled passes now rather than on the first frame."""
+    neighbour_pairs(np.zeros((2, 3)), 1.0)

@@ -336,3 +336,26 @@ def test_similarity_is_the_numpy_one(seed):
     assert np.all(np.abs(got[:40]) < 1e-9) and np.all(got[40:60] < -0.99)
     assert 0.2 < np.median(got) < 0.99
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_neighbour_pairs_are_the_kd_tree_ones(seed):
+    from scipy.spatial import cKDTree
+
+    from omip_py.levels.features_density import depth_normalised, neighbour_pairs
+
+    rng = np.random.default_rng(seed)
+    # clusters of features on a few surfaces, some duplicated, in the space the density uses
+    centres = rng.uniform([-0.5, -0.4, 0.6], [0.5, 0.4, 3.0], (6, 3))
+    pts = centres[rng.integers(0, 6, 350)] + rng.normal(0, 0.02, (350, 3))
+    pts[-10:] = pts[:10]
+    space = depth_normalised(pts)
+    for radius in (0.005, 0.02, 0.08):
+        pairs, counts = neighbour_pairs(space, radius)
+        expected = cKDTree(space).query_pairs(radius, output_type="ndarray")
+        expected = expected[np.lexsort((expected[:, 1], expected[:, 0]))]
+        np.testing.assert_array_equal(pairs, expected)
+        np.testing.assert_array_equal(counts, 1 + np.bincount(expected.ravel(), minlength=350))
+        assert len(expected) > 10
+    pairs, counts = neighbour_pairs(np.zeros((0, 3)), 0.02)
+    assert pairs.shape == (0, 2) and counts.shape == (0,)
