@@ -49,6 +49,7 @@ from omip_py.levels.features_depth import (
 )
 from omip_py.levels.features_depth import warm_up as warm_up_depth
 from omip_py.levels.features_gftt import warm_up as warm_up_corners
+from omip_py.levels.ids import isin_ids
 
 __all__ = ["FeatureTracker"]
 
@@ -418,7 +419,7 @@ class FeatureTracker:
         was found off its prediction or named by level 2 as moving against the static body."""
         hit = off.astype(float)
         if prediction is not None and prediction.moving_ids.size:
-            hit = np.maximum(hit, np.isin(ids, prediction.moving_ids))
+            hit = np.maximum(hit, isin_ids(ids, prediction.moving_ids))
         return self.config.attention_decay * self._evidence[keep] + hit
 
     def _attention_mask(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:

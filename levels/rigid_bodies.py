@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
+from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_membership import (
     STATIC_BODY,
@@ -190,9 +191,9 @@ class RigidBodyLevel:
         return self._body_set(k, stamp, T_cam, row, z)
 
     def _drop_lost(self, ids: np.ndarray) -> None:
-        self._static.keep(np.isin(self._static.ids, ids))
+        self._static.keep(isin_ids(self._static.ids, ids))
         for body in self._bodies:
-            body.members.keep(np.isin(body.members.ids, ids))
+            body.members.keep(isin_ids(body.members.ids, ids))
         # ids are never reused: a lost feature's record is of no use any more
         if len(self._freed_from) > len(ids):
             alive = set(ids.tolist())
@@ -266,7 +267,7 @@ class RigidBodyLevel:
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
     def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
-        free = ids[~np.isin(ids, self._assigned_ids())]
+        free = ids[~isin_ids(ids, self._assigned_ids())]
         assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
         if prediction is None:
             return
@@ -275,7 +276,7 @@ class RigidBodyLevel:
             g = prediction.generators.get(body.id)
             if g is None or len(body.members) >= self.config.keep_features:
                 continue
-            free = ids[~np.isin(ids, self._assigned_ids())]
+            free = ids[~isin_ids(ids, self._assigned_ids())]
             join_along_joint(body, free, g, self._history, self._stamps, self.config)
 
     def _review_members(self) -> None:
@@ -284,7 +285,7 @@ class RigidBodyLevel:
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
-        cand = ~np.isin(ids, moving)
+        cand = ~isin_ids(ids, moving)
         if isinstance(self._segmenter, AvpedSegmenter) and not self.static_camera:
             # camera0 coordinates: the depth axis is not the third one once the camera has moved
             std = np.sqrt(np.linalg.eigvalsh(C[cand])[:, -1])
@@ -312,11 +313,11 @@ class RigidBodyLevel:
         """Found a body; a segment that moved like an existing body joins that body instead (its
         features are, say, new ones on a part that turned most of its old ones out of view)."""
         c = self.config
-        taken = np.isin(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
+        taken = isin_ids(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
-        self._static.keep(~np.isin(self._static.ids, ids))
+        self._static.keep(~isin_ids(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
                 # Through the latest frame, where both have a pose: the segment's trajectory may
@@ -543,7 +544,7 @@ class RigidBodyLevel:
         if self._frame is None:
             return np.zeros(0, np.int64)
         since = self._frame - self.config.assign_max_window
-        free = ids[~np.isin(ids, self._assigned_ids())]
+        free = ids[~isin_ids(ids, self._assigned_ids())]
         left = [
             int(i) for i in free.tolist()
             if self._freed_from.get(int(i), (-1, -1))[0] == STATIC_BODY

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
+from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import link_distance
 from omip_py.levels.rigid_bodies_tracks import (
     FeatureHistory,
@@ -283,7 +284,7 @@ def review_members(
         return []
     freed = []
     for body in bodies:
-        leave = np.isin(body.members.ids, ids[bad & (owner == body.id)])
+        leave = isin_ids(body.members.ids, ids[bad & (owner == body.id)])
         if leave.any():
             freed.append((body.id, body.members.keep(~leave)))
     return freed
