@@ -44,6 +44,7 @@ from omip_py.levels.features_density import warm_up as warm_up_density
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
+    pixel_indices,
     robust_depth,
     trackable_mask,
 )
@@ -271,8 +272,7 @@ class FeatureTracker:
         found = np.where(np.isfinite(found), found, 0.0).astype(np.float32)
         ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1)
         ok &= (found[:, 1] >= 0) & (found[:, 1] <= h - 1)
-        cols = np.clip(np.rint(found[:, 0]).astype(np.int64), 0, w - 1)
-        rows = np.clip(np.rint(found[:, 1]).astype(np.int64), 0, h - 1)
+        rows, cols = pixel_indices(found, h, w)
         ok &= mask[rows, cols] > 0
         z, z_ok = robust_depth(frame.depth, found, c)
         ok &= z_ok
@@ -314,7 +314,7 @@ class FeatureTracker:
         if prediction is not None and prediction.ids.size:
             order = np.argsort(prediction.ids)
             sorted_ids = prediction.ids[order]
-            pos = np.clip(np.searchsorted(sorted_ids, self._ids), 0, sorted_ids.size - 1)
+            pos = np.minimum(np.searchsorted(sorted_ids, self._ids), sorted_ids.size - 1)
             matched = sorted_ids[pos] == self._ids
             rows = order[pos[matched]]
             pred_points = np.asarray(prediction.points, float)[rows]
@@ -429,8 +429,7 @@ class FeatureTracker:
         if pixels.shape[0] == 0:
             return out
         h, w = mask.shape
-        cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-        rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+        rows, cols = pixel_indices(pixels, h, w)
         out[rows, cols] = 255
         r = max(1, int(round(self.config.attention_radius * w)))
         out = cv2.dilate(out, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
@@ -490,8 +489,7 @@ class FeatureTracker:
         if pixels.shape[0]:
             h, w = mask.shape
             taken = np.zeros_like(mask)
-            cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-            rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+            rows, cols = pixel_indices(pixels, h, w)
             taken[rows, cols] = 255
             # A square of side 2d+1 (separable, hence cheap) keeps every new corner at least d
             # pixels from every existing feature.
@@ -527,6 +525,5 @@ class FeatureTracker:
 def _at(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Values (N,) of an image (H, W) at pixels (N, 2), rounded and clipped to the image."""
     h, w = image.shape
-    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    rows, cols = pixel_indices(pixels, h, w)
     return image[rows, cols]

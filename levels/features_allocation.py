@@ -14,12 +14,14 @@ last, since their many corners crowd each other.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from omip_py.compiled import compiled
+from omip_py.levels.features_depth import pixel_indices
 from omip_py.levels.features_gftt import good_features, window_min_eigen
 
 __all__ = [
@@ -73,6 +75,15 @@ def image_noise_sigma(grey: np.ndarray, stride: int = 4, block: int = 8) -> floa
     return max(level / (0.874 * 0.6745 * 6.0), 1.0 / np.sqrt(12.0))
 
 
+@functools.lru_cache(maxsize=16)
+def _cell_edges(size: int, cells: int) -> np.ndarray:
+    """Pixel edges (cells + 1,) of ``cells`` equal cells over ``size`` pixels, read-only, kept
+    per size (every frame asks for the same)."""
+    edges = np.linspace(0, size, cells + 1).astype(np.int64)
+    edges.flags.writeable = False
+    return edges
+
+
 @dataclass(frozen=True)
 class Grid:
     """A grid of ``rows`` x ``columns`` cells over an image of ``height`` x ``width`` pixels."""
@@ -100,7 +111,7 @@ class Grid:
 
     @staticmethod
     def _edges(size: int, cells: int) -> np.ndarray:
-        return np.linspace(0, size, cells + 1).astype(np.int64)
+        return _cell_edges(size, cells)
 
     def cell_max(self, values: np.ndarray) -> np.ndarray:
         """Largest value (n_cells,) of ``values`` (H, W) float32 in each cell (one compiled
@@ -161,8 +172,11 @@ def _cell_max(
 
 def cell_of(grid: Grid, pixels: np.ndarray) -> np.ndarray:
     """Cell index (N,) of pixels (N, 2) (u, v); row-major, clipped to the image."""
-    r = np.clip((pixels[:, 1] * grid.rows / grid.height).astype(np.int64), 0, grid.rows - 1)
-    c = np.clip((pixels[:, 0] * grid.columns / grid.width).astype(np.int64), 0, grid.columns - 1)
+    # np.clip's values, without its per-call checks
+    r = np.minimum(np.maximum((pixels[:, 1] * grid.rows / grid.height).astype(np.int64), 0),
+                   grid.rows - 1)
+    c = np.minimum(np.maximum((pixels[:, 0] * grid.columns / grid.width).astype(np.int64), 0),
+                   grid.columns - 1)
     return r * grid.columns + c
 
 
@@ -226,8 +240,7 @@ def corner_candidates(
     )
     if pixels.shape[0] == 0:
         return empty
-    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, grid.width - 1)
-    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, grid.height - 1)
+    rows, cols = pixel_indices(pixels, grid.height, grid.width)
     strength = eig[rows, cols]
     keep = strength >= thresh[cell_of(grid, pixels)]
     if window_px > 0 and keep.any():

@@ -16,6 +16,7 @@ __all__ = [
     "robust_depth",
     "backproject_covariance",
     "pixel_gate_radius",
+    "pixel_indices",
     "warm_up",
 ]
 
@@ -186,6 +187,14 @@ def _trackable_rows(
                     o[x] = 255 if down[x] >= width else 0
 
 
+def pixel_indices(pixels: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns (N,) int64 of pixels (N, 2) (u, v), rounded to the nearest and clipped
+    to an image of ``height`` x ``width`` (np.clip's values, without its per-call checks)."""
+    cols = np.minimum(np.maximum(np.rint(pixels[:, 0]).astype(np.int64), 0), width - 1)
+    rows = np.minimum(np.maximum(np.rint(pixels[:, 1]).astype(np.int64), 0), height - 1)
+    return rows, cols
+
+
 def robust_depth(
     depth: np.ndarray, pixels: np.ndarray, config: FeaturesConfig
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -208,8 +217,7 @@ def robust_depth(
     if n == 0:
         return np.zeros(0), np.zeros(0, bool)
     h, w = depth.shape
-    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    rows, cols = pixel_indices(pixels, h, w)
     return _window_depths(
         depth, rows, cols, int(config.depth_window_px), float(config.depth_min_m),
         float(config.depth_max_m), float(config.depth_edge_abs_m),

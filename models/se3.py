@@ -90,7 +90,7 @@ def rotation_angle(T_or_R: np.ndarray) -> float:
     """Rotation angle (rad, in [0, pi]) of a pose or a rotation matrix."""
     R = T_or_R[:3, :3]
     c = (np.trace(R) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    return float(np.arccos(min(max(c, -1.0), 1.0)))  # np.clip's value, a NaN kept
 
 
 def transform_points(T_a_b: np.ndarray, p_b: np.ndarray) -> np.ndarray:

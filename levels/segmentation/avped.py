@@ -51,6 +51,8 @@ tests' scenes; ``bench/segmentation.py`` measures the result against the Delauna
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
@@ -101,6 +103,16 @@ def _inverse(order: np.ndarray) -> np.ndarray:
     inv = np.empty_like(order)
     inv[order] = np.arange(order.size)
     return inv
+
+
+@functools.lru_cache(maxsize=4)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, read-only, kept per n (the noise scale asks for the same n
+    every frame)."""
+    rows, cols = np.triu_indices(n, 1)
+    rows.flags.writeable = False
+    cols.flags.writeable = False
+    return rows, cols
 
 
 def _squared_distances(Z: np.ndarray) -> np.ndarray:
@@ -492,7 +504,7 @@ class AvpedSegmenter:
         second = np.abs(d[2] - 2.0 * d[1] + d[0])
         rows = _positions_of(i2, common)
         sigma = self._band_sigma(pts[2], d[2], sxy2[rows], sz2[rows])
-        iu = np.triu_indices(common.size, 1)
+        iu = _upper_pairs(common.size)
         ratio = second[iu] / (np.sqrt(6.0) * sigma[iu])
         s = float(np.median(ratio)) / 0.6745
         self.noise_scale = s if self._noise_frames == 0 else 0.9 * self.noise_scale + 0.1 * s
