@@ -14,6 +14,8 @@ from omip_py.models.rigid_fit import (
     skip_ransac_draws,
     weighted_kabsch,
 )
+from omip_py.models.sym3 import largest_eigenvalues
+from omip_py.models.sym3 import warm_up as warm_up_sym3
 
 __all__ = ["coverage_weights", "estimate_camera_pose", "extrapolate_pose", "warm_up"]
 
@@ -87,7 +89,7 @@ def estimate_camera_pose(
     if len(points_c0) < max(3, min_inliers):
         return None
     S = covs_ck + np.eye(3) * model_std_m**2
-    std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
+    std = np.sqrt(largest_eigenvalues(S))
     scale = np.minimum(std, threshold)
     prior = coverage_weights(points_ck, coverage_cell) if coverage_cell > 0 else None
     gate = np.sqrt(gate_chi2) * scale
@@ -201,5 +203,6 @@ def extrapolate_pose(
 
 def warm_up() -> None:
     """Load (or compile) the compiled refinement now rather than on the first frames."""
+    warm_up_sym3()
     P = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 2.0]])
     _irls(np.eye(4), P, P + 0.001, np.ones(4), np.ones(4), 2)

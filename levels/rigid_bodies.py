@@ -67,6 +67,7 @@ from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
@@ -288,7 +289,7 @@ class RigidBodyLevel:
         cand = ~isin_ids(ids, moving)
         if isinstance(self._segmenter, AvpedSegmenter) and not self.static_camera:
             # camera0 coordinates: the depth axis is not the third one once the camera has moved
-            std = np.sqrt(np.linalg.eigvalsh(C[cand])[:, -1])
+            std = np.sqrt(largest_eigenvalues(C[cand]))
             self._segmenter.update(ids[cand], z[cand], noise_std=std)
         else:
             self._segmenter.update(ids[cand], z[cand])

@@ -15,6 +15,7 @@ from omip_py.levels.rigid_bodies_tracks import FeatureHistory
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid
+from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["Birth", "find_births", "largest_group", "link_distance"]
 
@@ -186,7 +187,7 @@ def _inlier_distance(S: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
     S (K, 3, 3): ``ransac_threshold_m``, or the chi-square gate on its largest std if that is
     larger. Far away, depth noise alone exceeds a fixed centimetre (a pane 2.75 m away, 2 cm std
     in depth, never had a feature inside 1 cm through a 20-frame window, and was never born)."""
-    std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
+    std = np.sqrt(largest_eigenvalues(S))
     return np.maximum(config.ransac_threshold_m, np.sqrt(config.gate_chi2) * std)
 
 
