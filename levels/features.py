@@ -461,7 +461,8 @@ class FeatureTracker:
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
         if area.sum() <= 0:
             return empty
-        att_area = grid.cell_area(attention)
+        # most frames attend to nothing: no pass over a blank image
+        att_area = grid.cell_area(attention) if attention.any() else np.zeros(n, np.float32)
         share = c.max_features / area.sum()
         quota = np.concatenate([share * (area - att_area), c.attention_factor * share * att_area])
         attended = bool(att_area.sum() > 0)

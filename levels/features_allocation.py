@@ -131,15 +131,16 @@ def _cell_counts(
     mask: np.ndarray, row_edges: np.ndarray, col_edges: np.ndarray, counts: np.ndarray
 ) -> None:
     """counts[i, j] = the non-zero pixels of ``mask`` in cell (i, j) of the edges given: column
-    counts over each band of rows, then summed over each cell's columns."""
+    counts over each band of rows (int32, which the loop vectorises twice as wide), then summed
+    over each cell's columns."""
     w = mask.shape[1]
-    column = np.zeros(w, np.int64)
+    column = np.zeros(w, np.int32)
     for i in range(row_edges.size - 1):
         column[:] = 0
         for y in range(row_edges[i], row_edges[i + 1]):
             line = mask[y]
             for x in range(w):
-                column[x] += line[x] != 0
+                column[x] += np.int32(line[x] != 0)
         for j in range(col_edges.size - 1):
             n = 0
             for x in range(col_edges[j], col_edges[j + 1]):
