@@ -51,6 +51,7 @@ from omip_py.levels.features_depth import (
 from omip_py.levels.features_depth import warm_up as warm_up_depth
 from omip_py.levels.features_gftt import warm_up as warm_up_corners
 from omip_py.levels.ids import isin_ids
+from omip_py.models import order_stats
 
 __all__ = ["FeatureTracker"]
 
@@ -339,7 +340,7 @@ class FeatureTracker:
             unusable[idx[~inside]] = True
 
         found, ok, residual = self._lk(prev_grey, grey, start, guess, c.lk_pyramid_levels)
-        median = float(np.median(residual[ok])) if ok.any() else 0.0
+        median = float(order_stats.median(residual[ok])) if ok.any() else 0.0
         # The mean absolute difference of two noisy patches is 2 sigma / sqrt(pi) where they match.
         self._residual_sigma = median * math.sqrt(math.pi) / 2.0 if ok.any() else math.inf
         max_residual = max(c.residual_floor, c.residual_factor * median)

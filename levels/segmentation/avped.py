@@ -61,6 +61,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from omip_py.config import AvpedConfig
 from omip_py.levels.segmentation import avped_kernels
 from omip_py.levels.segmentation.base import Segmentation, checked_points
+from omip_py.models.order_stats import median
 
 __all__ = ["AvpedSegmenter", "pairwise_distances"]
 
@@ -506,7 +507,7 @@ class AvpedSegmenter:
         sigma = self._band_sigma(pts[2], d[2], sxy2[rows], sz2[rows])
         iu = _upper_pairs(common.size)
         ratio = second[iu] / (np.sqrt(6.0) * sigma[iu])
-        s = float(np.median(ratio)) / 0.6745
+        s = float(median(ratio)) / 0.6745
         self.noise_scale = s if self._noise_frames == 0 else 0.9 * self.noise_scale + 0.1 * s
         self._noise_frames += 1
 
