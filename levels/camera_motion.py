@@ -14,6 +14,7 @@ from omip_py.models.rigid_fit import (
     skip_ransac_draws,
     weighted_kabsch,
 )
+from omip_py.models.small_arrays import row_norms
 from omip_py.models.sym3 import largest_eigenvalues
 from omip_py.models.sym3 import warm_up as warm_up_sym3
 
@@ -134,7 +135,7 @@ def _reweighted(
     weights = np.ones(len(P)) if prior is None else np.ascontiguousarray(prior, dtype=float)
     if not _irls(T, P, Q, np.ascontiguousarray(gate, dtype=float), weights, _IRLS_ITERATIONS):
         return fit
-    r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
+    r = row_norms(se3.transform_points(T, points_ck) - points_c0)
     inliers = r < gate
     rms = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
     return RansacResult(T, inliers, rms)

@@ -51,7 +51,8 @@ from omip_py.levels.features_depth import (
 from omip_py.levels.features_depth import warm_up as warm_up_depth
 from omip_py.levels.features_gftt import warm_up as warm_up_corners
 from omip_py.levels.ids import isin_ids
-from omip_py.models import order_stats
+from omip_py.models import small_arrays
+from omip_py.models.small_arrays import row_norms
 
 __all__ = ["FeatureTracker"]
 
@@ -279,7 +280,7 @@ class FeatureTracker:
         ok &= z_ok
         points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
         noise = c.jump_noise_sigmas * math.sqrt(2.0) * c.depth_noise_coeff * points[:, 2] ** 2
-        ok &= np.linalg.norm(points - reference, axis=1) <= np.maximum(c.max_jump_m, noise)
+        ok &= row_norms(points - reference) <= np.maximum(c.max_jump_m, noise)
         return found, points, ok
 
     def _track(
@@ -340,13 +341,13 @@ class FeatureTracker:
             unusable[idx[~inside]] = True
 
         found, ok, residual = self._lk(prev_grey, grey, start, guess, c.lk_pyramid_levels)
-        median = float(order_stats.median(residual[ok])) if ok.any() else 0.0
+        median = float(small_arrays.median(residual[ok])) if ok.any() else 0.0
         # The mean absolute difference of two noisy patches is 2 sigma / sqrt(pi) where they match.
         self._residual_sigma = median * math.sqrt(math.pi) / 2.0 if ok.any() else math.inf
         max_residual = max(c.residual_floor, c.residual_factor * median)
         ok &= residual <= max_residual
         found, points, ok = self._check(frame, mask, found, ok, reference)
-        in_gate = np.linalg.norm(found - guess, axis=1) <= gate
+        in_gate = row_norms(found - guess) <= gate
         candidate = ok & (~has_pred | in_gate)
         off = unusable.copy()
 
@@ -359,7 +360,7 @@ class FeatureTracker:
             good = retrack[ok2]
             found[good], points[good] = f2[ok2], p2[ok2]
             candidate[good] = True
-            off[good] = np.linalg.norm(f2[ok2] - guess[good], axis=1) > gate[good]
+            off[good] = row_norms(f2[ok2] - guess[good]) > gate[good]
             # A guided track that passed every check but left the gate is kept (flagged) when the
             # re-track fails: a fast part whose prediction is a few pixels off keeps its features.
             fallback = retrack[~ok2 & ok[retrack]]
@@ -371,7 +372,7 @@ class FeatureTracker:
             back, ok_back, _ = self._lk(
                 grey, prev_grey, found[cand], start[cand], c.fb_pyramid_levels
             )
-            ok_back &= np.linalg.norm(back - start[cand], axis=1) <= c.fb_max_error_px
+            ok_back &= row_norms(back - start[cand]) <= c.fb_max_error_px
             candidate[cand[~ok_back]] = False
         cand = np.flatnonzero(candidate)
         if cand.size and c.appearance_min_similarity > -1.0:

@@ -12,8 +12,8 @@ from omip_py.estimator import BodyPrediction
 from omip_py.levels.rigid_bodies_membership import Members
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
-from omip_py.models.order_stats import median
 from omip_py.models.rigid_fit import ransac_rigid
+from omip_py.models.small_arrays import median, row_norms
 
 __all__ = [
     "Body",
@@ -129,7 +129,7 @@ def correct_body(
     est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], noise)
     r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, noise)
     inl = d2 < c.gate_chi2
-    error = float(median(np.linalg.norm(r, axis=1)))
+    error = float(median(row_norms(r)))
     # A body holding fewer than min_features (its face turning away) needs a majority of them.
     need = c.min_features if len(m) >= c.min_features else max(c.keep_features, len(m) // 2 + 1)
     if (inl.sum() < need or error > c.ransac_error_m) and c.use_ransac_fallback:

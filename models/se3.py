@@ -38,6 +38,10 @@ __all__ = [
 ]
 
 
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
+
+
 def hat3(w: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix of a 3-vector: ``hat3(a) @ b == cross(a, b)``."""
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
@@ -70,7 +74,7 @@ def adjoint(T: np.ndarray) -> np.ndarray:
 def inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of a 4x4 rigid transform, computed in closed form."""
     R = T[:3, :3]
-    out = np.eye(4)
+    out = _EYE4.copy()
     out[:3, :3] = R.T
     out[:3, 3] = -R.T @ T[:3, 3]
     return out
@@ -78,7 +82,7 @@ def inverse(T: np.ndarray) -> np.ndarray:
 
 def make_pose(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
     """4x4 pose from a rotation (3, 3) and a translation (3,); identity parts where omitted."""
-    T = np.eye(4)
+    T = _EYE4.copy()
     if R is not None:
         T[:3, :3] = R
     if t is not None:

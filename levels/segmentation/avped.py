@@ -61,7 +61,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from omip_py.config import AvpedConfig
 from omip_py.levels.segmentation import avped_kernels
 from omip_py.levels.segmentation.base import Segmentation, checked_points
-from omip_py.models.order_stats import median
+from omip_py.models.small_arrays import median
 
 __all__ = ["AvpedSegmenter", "pairwise_distances"]
 

@@ -17,6 +17,7 @@ from omip_py.models.joint_models import (
     pose_residual,
     position_residual,
 )
+from omip_py.models.small_arrays import norm
 
 __all__ = [
     "FilterSettings",
@@ -524,7 +525,7 @@ class JointFilter:
     def _travel(self, m: Measurement) -> float:
         # The child origin's displacement: unlike D's translation, it does not grow with the
         # rotation noise times the distance of the child from the parent's origin.
-        return float(np.linalg.norm(m.x - self.T_ref0[:3, 3]))
+        return norm(m.x - self.T_ref0[:3, 3])
 
     def _init_travel(self, m: Measurement) -> float:
         return max(self.settings.min_init_travel, self.settings.init_sigmas * self._d_pos_noise(m))

@@ -1,11 +1,11 @@
-"""The levels' median is numpy's: value and dtype."""
+"""The levels' medians and norms are numpy's: value and dtype."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from omip_py.models.order_stats import median
+from omip_py.models.small_arrays import median, norm, row_norms
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -25,3 +25,16 @@ def test_median_is_numpy_median(dtype):
         else:
             assert got == expected
     assert median(np.array([4.0, 1.0])) == 2.5 and median(np.array([7.0])) == 7.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_norms_are_numpy_norms(dtype):
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        n = int(rng.integers(0, 400))
+        x = (rng.normal(size=(n, 3)) * 10 ** rng.uniform(-5, 5)).astype(dtype)
+        got, expected = row_norms(x), np.linalg.norm(x, axis=1)
+        assert got.dtype == expected.dtype
+        np.testing.assert_array_equal(got, expected)
+        v = x[0] if len(x) else np.zeros(3, dtype)
+        assert norm(v) == float(np.linalg.norm(v))
