@@ -72,6 +72,7 @@ def _workspace(width: int) -> dict[str, np.ndarray]:
         ws = {name: np.empty((3, width), np.float32)
               for name in ("z", "z_max", "filled", "top", "low")}
         ws["good"] = np.empty(width, np.uint8)
+        ws["csum"] = np.empty(width + 1, np.int32)
         ws["across"] = np.empty(width, np.uint8)
         ws["down"] = np.empty(width, np.int32)
         cache.clear()
@@ -88,8 +89,8 @@ def _trackable(
     ws = _workspace(depth.shape[1])
     out = np.zeros(depth.shape, np.uint8)
     _trackable_rows(depth, lo, hi, minus_noise, edge_abs, r, ws["z"], ws["z_max"],
-                    ws["filled"], ws["top"], ws["low"], ws["good"], ws["across"], ws["down"],
-                    out)
+                    ws["filled"], ws["top"], ws["low"], ws["good"], ws["csum"], ws["across"],
+                    ws["down"], out)
     if border > 0:
         out[:border, :] = 0
         out[-border:, :] = 0
@@ -125,8 +126,8 @@ def _row_min3(src: np.ndarray, dst: np.ndarray) -> None:
 def _trackable_rows(
     depth: np.ndarray, lo: np.float32, hi: np.float32, minus_noise: np.float32,
     edge_abs: np.float32, r: int, z: np.ndarray, z_max: np.ndarray, filled: np.ndarray,
-    top: np.ndarray, low: np.ndarray, good: np.ndarray, across: np.ndarray, down: np.ndarray,
-    out: np.ndarray,
+    top: np.ndarray, low: np.ndarray, good: np.ndarray, csum: np.ndarray, across: np.ndarray,
+    down: np.ndarray, out: np.ndarray,
 ) -> None:
     """The mask into ``out`` (H, W) uint8 zeros, in one pass down the image that keeps three
     rows of each stage ((3, W) rings indexed by row modulo 3): row y's depth in range, row
@@ -141,8 +142,9 @@ def _trackable_rows(
     - good: the filled depth positive and its 3x3 range minus the noise allowance
       (``minus_noise`` z^2) within ``edge_abs``;
     - out: 255 where the whole (2r + 1) square around is good and inside the image: ``across``
-      marks the row's pixels whose run of good pixels spans the square's width, ``down`` counts
-      the consecutive rows so marked at each column.
+      marks the row's pixels whose run of good pixels spans the square's width (differences of
+      the running count ``csum``), ``down`` counts the consecutive rows so marked at each
+      column.
     """
     h, w = depth.shape
     one, nil = np.float32(1.0), np.float32(0.0)
@@ -172,15 +174,21 @@ def _trackable_rows(
                 v = f[x]
                 z_range = max(t0[x], t1[x], t2[x]) - min(l0[x], l1[x], l2[x])
                 excess = z_range * one + (v * v) * minus_noise + nil
-                good[x] = 1 if (excess <= edge_abs and v > nil) else 0
+                good[x] = 1 if (excess <= edge_abs) & (v > nil) else 0
+            # across: 1 where the (2r + 1) run centred there is all good, by the running count
+            # of good pixels (one serial add a pixel, no branch), then its differences
+            count = 0
+            csum[0] = 0
+            for x in range(w):
+                count += good[x]
+                csum[x + 1] = count
             across[:] = 0
-            run = 0
+            if w >= width:
+                centre, ahead = across[r : w - r], csum[width:]
+                for x in range(w - width + 1):
+                    centre[x] = 1 if ahead[x] - csum[x] == width else 0
             for x in range(w):
-                run = run + 1 if good[x] else 0
-                if run >= width:
-                    across[x - r] = 1
-            for x in range(w):
-                down[x] = down[x] + 1 if across[x] else 0
+                down[x] = (down[x] + 1) * across[x]
             if yg >= 2 * r:
                 o = out[yg - r]
                 for x in range(w):
