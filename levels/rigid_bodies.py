@@ -459,7 +459,8 @@ class RigidBodyLevel:
                 static=True,
             )
         ]
-        feature_body = {int(i): STATIC_BODY for i in self._static.ids.tolist()}
+        # the ids are int64: tolist() gives Python ints
+        feature_body = dict.fromkeys(self._static.ids.tolist(), STATIC_BODY)
         for b in self._bodies:
             # Born bodies are reported while they keep their features in view, and while level 3
             # carries them along their joint: it then keeps predicting them.
@@ -484,7 +485,7 @@ class RigidBodyLevel:
                     observed=observed,
                 )
             )
-            feature_body.update({int(i): b.id for i in b.members.ids.tolist()})
+            feature_body.update(dict.fromkeys(b.members.ids.tolist(), b.id))
         return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body)
 
     def predict(self, stamp: float, prediction: BodyPrediction | None = None) -> FeaturePrediction:
