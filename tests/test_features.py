@@ -359,3 +359,21 @@ def test_neighbour_pairs_are_the_kd_tree_ones(seed):
         assert len(expected) > 10
     pairs, counts = neighbour_pairs(np.zeros((0, 3)), 0.02)
     assert pairs.shape == (0, 2) and counts.shape == (0,)
+
+
+def test_pixel_indices_and_cells_are_the_clipped_ones():
+    from omip_py.levels.features_allocation import Grid, cell_of
+    from omip_py.levels.features_depth import pixel_indices
+
+    rng = np.random.default_rng(5)
+    grid = Grid(480, 640, 12, 16)
+    for dtype in (np.float32, np.float64):
+        px = np.column_stack([rng.uniform(-20, 660, 2000), rng.uniform(-20, 500, 2000)])
+        px[:6] = [[0.5, 0.5], [639.5, 479.5], [-0.5, 1.5], [2.5, -0.5], [638.5, 478.5], [0, 0]]
+        px = px.astype(dtype)
+        rows, cols = pixel_indices(px, 480, 640)
+        np.testing.assert_array_equal(cols, np.clip(np.rint(px[:, 0]).astype(np.int64), 0, 639))
+        np.testing.assert_array_equal(rows, np.clip(np.rint(px[:, 1]).astype(np.int64), 0, 479))
+        r = np.clip((px[:, 1] * 12 / 480).astype(np.int64), 0, 11)
+        c = np.clip((px[:, 0] * 16 / 640).astype(np.int64), 0, 15)
+        np.testing.assert_array_equal(cell_of(grid, px), r * 16 + c)
