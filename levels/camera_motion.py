@@ -16,6 +16,9 @@ from omip_py.models.rigid_fit import (
     skip_ransac_draws,
     weighted_kabsch,
 )
+from omip_py.models.small_arrays import row_norms
+from omip_py.models.sym3 import largest_eigenvalues
+from omip_py.models.sym3 import warm_up as warm_up_sym3
 
 __all__ = ["coverage_weights", "estimate_camera_pose", "extrapolate_pose", "warm_up"]
 
@@ -137,7 +140,7 @@ def estimate_camera_pose(
     if len(points_c0) < max(3, min_inliers):
         return None
     S = covs_ck + np.eye(3) * model_std_m**2
-    std = np.sqrt(np.linalg.eigvalsh(S)[:, -1])
+    std = np.sqrt(largest_eigenvalues(S))
     scale = np.minimum(std, threshold)
     prior = coverage_weights(points_ck, coverage_cell, view) if coverage_cell > 0 else None
     gate = np.sqrt(gate_chi2) * scale
@@ -182,7 +185,7 @@ def _reweighted(
     weights = np.ones(len(P)) if prior is None else np.ascontiguousarray(prior, dtype=float)
     if not _irls(T, P, Q, np.ascontiguousarray(gate, dtype=float), weights, _IRLS_ITERATIONS):
         return fit
-    r = np.linalg.norm(se3.transform_points(T, points_ck) - points_c0, axis=1)
+    r = row_norms(se3.transform_points(T, points_ck) - points_c0)
     inliers = r < gate
     rms = float(np.sqrt(np.mean(r[inliers] ** 2))) if inliers.any() else float("inf")
     return RansacResult(T, inliers, rms)
@@ -251,5 +254,6 @@ def extrapolate_pose(
 
 def warm_up() -> None:
     """Load (or compile) the compiled refinement now rather than on the first frames."""
+    warm_up_sym3()
     P = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 1.0, 2.0]])
     _irls(np.eye(4), P, P + 0.001, np.ones(4), np.ones(4), 2)

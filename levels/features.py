@@ -38,15 +38,21 @@ from omip_py.levels.features_allocation import (
 )
 from omip_py.levels.features_allocation import warm_up as warm_up_cells
 from omip_py.levels.features_appearance import patch_weights, patches, similarity
+from omip_py.levels.features_appearance import warm_up as warm_up_appearance
 from omip_py.levels.features_density import cull_over_dense, depth_normalised, existing_counts
+from omip_py.levels.features_density import warm_up as warm_up_density
 from omip_py.levels.features_depth import (
     backproject_covariance,
     pixel_gate_radius,
+    pixel_indices,
     robust_depth,
     trackable_mask,
 )
 from omip_py.levels.features_depth import warm_up as warm_up_depth
 from omip_py.levels.features_gftt import warm_up as warm_up_corners
+from omip_py.levels.ids import isin_ids
+from omip_py.models import small_arrays
+from omip_py.models.small_arrays import row_norms
 
 __all__ = ["FeatureTracker"]
 
@@ -107,6 +113,8 @@ class FeatureTracker:
         warm_up_corners()
         warm_up_cells()
         warm_up_depth()
+        warm_up_appearance()
+        warm_up_density()
         self.reset()
 
     def reset(self) -> None:
@@ -118,7 +126,7 @@ class FeatureTracker:
         self._points = np.zeros((0, 3))
         self._ages = np.zeros(0, np.int64)
         side = 2 * self.config.appearance_radius_px + 1
-        self._templates = np.zeros((0, side * side), np.float32)
+        self._templates = np.zeros((0, side * side), np.uint8)
         self._evidence = np.zeros(0)
         self._residual_sigma = math.inf
         self._image_sigma: float | None = None
@@ -267,14 +275,13 @@ class FeatureTracker:
         found = np.where(np.isfinite(found), found, 0.0).astype(np.float32)
         ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1)
         ok &= (found[:, 1] >= 0) & (found[:, 1] <= h - 1)
-        cols = np.clip(np.rint(found[:, 0]).astype(np.int64), 0, w - 1)
-        rows = np.clip(np.rint(found[:, 1]).astype(np.int64), 0, h - 1)
+        rows, cols = pixel_indices(found, h, w)
         ok &= mask[rows, cols] > 0
         z, z_ok = robust_depth(frame.depth, found, c)
         ok &= z_ok
         points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
         noise = c.jump_noise_sigmas * math.sqrt(2.0) * c.depth_noise_coeff * points[:, 2] ** 2
-        ok &= np.linalg.norm(points - reference, axis=1) <= np.maximum(c.max_jump_m, noise)
+        ok &= row_norms(points - reference) <= np.maximum(c.max_jump_m, noise)
         return found, points, ok
 
     def _track(
@@ -310,7 +317,7 @@ class FeatureTracker:
         if prediction is not None and prediction.ids.size:
             order = np.argsort(prediction.ids)
             sorted_ids = prediction.ids[order]
-            pos = np.clip(np.searchsorted(sorted_ids, self._ids), 0, sorted_ids.size - 1)
+            pos = np.minimum(np.searchsorted(sorted_ids, self._ids), sorted_ids.size - 1)
             matched = sorted_ids[pos] == self._ids
             rows = order[pos[matched]]
             pred_points = np.asarray(prediction.points, float)[rows]
@@ -335,13 +342,13 @@ class FeatureTracker:
             unusable[idx[~inside]] = True
 
         found, ok, residual = self._lk(prev_grey, grey, start, guess, c.lk_pyramid_levels)
-        median = float(np.median(residual[ok])) if ok.any() else 0.0
+        median = float(small_arrays.median(residual[ok])) if ok.any() else 0.0
         # The mean absolute difference of two noisy patches is 2 sigma / sqrt(pi) where they match.
         self._residual_sigma = median * math.sqrt(math.pi) / 2.0 if ok.any() else math.inf
         max_residual = max(c.residual_floor, c.residual_factor * median)
         ok &= residual <= max_residual
         found, points, ok = self._check(frame, mask, found, ok, reference)
-        in_gate = np.linalg.norm(found - guess, axis=1) <= gate
+        in_gate = row_norms(found - guess) <= gate
         candidate = ok & (~has_pred | in_gate)
         off = unusable.copy()
 
@@ -354,7 +361,7 @@ class FeatureTracker:
             good = retrack[ok2]
             found[good], points[good] = f2[ok2], p2[ok2]
             candidate[good] = True
-            off[good] = np.linalg.norm(f2[ok2] - guess[good], axis=1) > gate[good]
+            off[good] = row_norms(f2[ok2] - guess[good]) > gate[good]
             # A guided track that passed every check but left the gate is kept (flagged) when the
             # re-track fails: a fast part whose prediction is a few pixels off keeps its features.
             fallback = retrack[~ok2 & ok[retrack]]
@@ -366,7 +373,7 @@ class FeatureTracker:
             back, ok_back, _ = self._lk(
                 grey, prev_grey, found[cand], start[cand], c.fb_pyramid_levels
             )
-            ok_back &= np.linalg.norm(back - start[cand], axis=1) <= c.fb_max_error_px
+            ok_back &= row_norms(back - start[cand]) <= c.fb_max_error_px
             candidate[cand[~ok_back]] = False
         cand = np.flatnonzero(candidate)
         if cand.size and c.appearance_min_similarity > -1.0:
@@ -415,7 +422,7 @@ class FeatureTracker:
         was found off its prediction or named by level 2 as moving against the static body."""
         hit = off.astype(float)
         if prediction is not None and prediction.moving_ids.size:
-            hit = np.maximum(hit, np.isin(ids, prediction.moving_ids))
+            hit = np.maximum(hit, isin_ids(ids, prediction.moving_ids))
         return self.config.attention_decay * self._evidence[keep] + hit
 
     def _attention_mask(self, mask: np.ndarray, pixels: np.ndarray) -> np.ndarray:
@@ -425,8 +432,7 @@ class FeatureTracker:
         if pixels.shape[0] == 0:
             return out
         h, w = mask.shape
-        cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-        rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+        rows, cols = pixel_indices(pixels, h, w)
         out[rows, cols] = 255
         r = max(1, int(round(self.config.attention_radius * w)))
         out = cv2.dilate(out, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
@@ -458,7 +464,8 @@ class FeatureTracker:
         empty = np.zeros((0, 2), np.float32), np.zeros((0, 3))
         if area.sum() <= 0:
             return empty
-        att_area = grid.cell_area(attention)
+        # most frames attend to nothing: no pass over a blank image
+        att_area = grid.cell_area(attention) if attention.any() else np.zeros(n, np.float32)
         share = c.max_features / area.sum()
         quota = np.concatenate([share * (area - att_area), c.attention_factor * share * att_area])
         attended = bool(att_area.sum() > 0)
@@ -486,8 +493,7 @@ class FeatureTracker:
         if pixels.shape[0]:
             h, w = mask.shape
             taken = np.zeros_like(mask)
-            cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-            rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+            rows, cols = pixel_indices(pixels, h, w)
             taken[rows, cols] = 255
             # A square of side 2d+1 (separable, hence cheap) keeps every new corner at least d
             # pixels from every existing feature.
@@ -523,6 +529,5 @@ class FeatureTracker:
 def _at(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Values (N,) of an image (H, W) at pixels (N, 2), rounded and clipped to the image."""
     h, w = image.shape
-    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    rows, cols = pixel_indices(pixels, h, w)
     return image[rows, cols]

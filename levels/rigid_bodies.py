@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 from omip_py.config import AvpedConfig, RigidBodiesConfig
 from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
+from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_membership import (
     STATIC_BODY,
@@ -66,6 +67,7 @@ from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
@@ -200,9 +202,9 @@ class RigidBodyLevel:
         return self._body_set(k, stamp, T_cam, row, z)
 
     def _drop_lost(self, ids: np.ndarray) -> None:
-        self._static.keep(np.isin(self._static.ids, ids))
+        self._static.keep(isin_ids(self._static.ids, ids))
         for body in self._bodies:
-            body.members.keep(np.isin(body.members.ids, ids))
+            body.members.keep(isin_ids(body.members.ids, ids))
         # ids are never reused: a lost feature's record is of no use any more
         if len(self._freed_from) > len(ids):
             alive = set(ids.tolist())
@@ -285,7 +287,7 @@ class RigidBodyLevel:
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
     def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
-        free = ids[~np.isin(ids, self._assigned_ids())]
+        free = ids[~isin_ids(ids, self._assigned_ids())]
         assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
         if prediction is None:
             return
@@ -294,7 +296,7 @@ class RigidBodyLevel:
             g = prediction.generators.get(body.id)
             if g is None or len(body.members) >= self.config.keep_features:
                 continue
-            free = ids[~np.isin(ids, self._assigned_ids())]
+            free = ids[~isin_ids(ids, self._assigned_ids())]
             join_along_joint(body, free, g, self._history, self._stamps, self.config)
 
     def _review_members(self) -> None:
@@ -303,10 +305,10 @@ class RigidBodyLevel:
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
         moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
-        cand = ~np.isin(ids, moving)
+        cand = ~isin_ids(ids, moving)
         if isinstance(self._segmenter, AvpedSegmenter) and not self.static_camera:
             # camera0 coordinates: the depth axis is not the third one once the camera has moved
-            std = np.sqrt(np.linalg.eigvalsh(C[cand])[:, -1])
+            std = np.sqrt(largest_eigenvalues(C[cand]))
             self._segmenter.update(ids[cand], z[cand], noise_std=std)
         else:
             self._segmenter.update(ids[cand], z[cand])
@@ -331,11 +333,11 @@ class RigidBodyLevel:
         """Found a body; a segment that moved like an existing body joins that body instead (its
         features are, say, new ones on a part that turned most of its old ones out of view)."""
         c = self.config
-        taken = np.isin(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
+        taken = isin_ids(birth.ids, np.concatenate([[-1]] + [b.members.ids for b in self._bodies]))
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
-        self._static.keep(~np.isin(self._static.ids, ids))
+        self._static.keep(~isin_ids(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
                 # Through the latest frame, where both have a pose: the segment's trajectory may
@@ -480,7 +482,8 @@ class RigidBodyLevel:
                 static=True,
             )
         ]
-        feature_body = {int(i): STATIC_BODY for i in self._static.ids.tolist()}
+        # the ids are int64: tolist() gives Python ints
+        feature_body = dict.fromkeys(self._static.ids.tolist(), STATIC_BODY)
         for b in self._bodies:
             # Born bodies are reported while they keep their features in view, and while level 3
             # carries them along their joint: it then keeps predicting them.
@@ -505,7 +508,7 @@ class RigidBodyLevel:
                     observed=observed,
                 )
             )
-            feature_body.update({int(i): b.id for i in b.members.ids.tolist()})
+            feature_body.update(dict.fromkeys(b.members.ids.tolist(), b.id))
         return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body)
 
     def predict(self, stamp: float, prediction: BodyPrediction | None = None) -> FeaturePrediction:
@@ -566,7 +569,7 @@ class RigidBodyLevel:
         if self._frame is None:
             return np.zeros(0, np.int64)
         since = self._frame - self.config.assign_max_window
-        free = ids[~np.isin(ids, self._assigned_ids())]
+        free = ids[~isin_ids(ids, self._assigned_ids())]
         left = [
             int(i) for i in free.tolist()
             if self._freed_from.get(int(i), (-1, -1))[0] == STATIC_BODY

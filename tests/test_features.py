@@ -305,3 +305,75 @@ def test_patches_of_thousands_of_features():
     shifted = patches(grey, px + 3.0, 7)
     alike = similarity(p, p, patch_weights(7))
     assert np.allclose(alike, 1.0) and np.median(similarity(p, shifted, patch_weights(7))) < 0.3
+
+
+def _numpy_similarity(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The appearance score in numpy: weighted zero-mean normalised cross-correlation."""
+    a, b = a.astype(float), b.astype(float)
+    a = a - (a @ weights)[:, None]
+    b = b - (b @ weights)[:, None]
+    num = (a * b) @ weights
+    den = np.sqrt(((a * a) @ weights) * ((b * b) @ weights))
+    return np.where(den > 1e-12, num / np.where(den > 1e-12, den, 1.0), 0.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_similarity_is_the_numpy_one(seed):
+    from omip_py.levels.features_appearance import patch_weights, patches, similarity
+
+    rng = np.random.default_rng(seed)
+    grey = (rng.random((120, 160)) * 255).astype(np.uint8)
+    px = rng.uniform(-5, 165, (400, 2)).astype(np.float32)
+    p = patches(grey, px, 7)
+    # the same patches a little later: moved, brightened, noisy; some flat, some inverted
+    q = patches(grey, px + rng.normal(0, 0.7, px.shape).astype(np.float32), 7).astype(float)
+    q = np.clip(1.2 * q + 10 + rng.normal(0, 4, q.shape), 0, 255).astype(np.uint8)
+    p[:20] = 17
+    q[20:40] = 200
+    q[40:60] = 255 - p[40:60]
+    w = patch_weights(7)
+    got, expected = similarity(p, q, w), _numpy_similarity(p, q, w)
+    assert np.all(np.abs(got[:40]) < 1e-9) and np.all(got[40:60] < -0.99)
+    assert 0.2 < np.median(got) < 0.99
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_neighbour_pairs_are_the_kd_tree_ones(seed):
+    from scipy.spatial import cKDTree
+
+    from omip_py.levels.features_density import depth_normalised, neighbour_pairs
+
+    rng = np.random.default_rng(seed)
+    # clusters of features on a few surfaces, some duplicated, in the space the density uses
+    centres = rng.uniform([-0.5, -0.4, 0.6], [0.5, 0.4, 3.0], (6, 3))
+    pts = centres[rng.integers(0, 6, 350)] + rng.normal(0, 0.02, (350, 3))
+    pts[-10:] = pts[:10]
+    space = depth_normalised(pts)
+    for radius in (0.005, 0.02, 0.08):
+        pairs, counts = neighbour_pairs(space, radius)
+        expected = cKDTree(space).query_pairs(radius, output_type="ndarray")
+        expected = expected[np.lexsort((expected[:, 1], expected[:, 0]))]
+        np.testing.assert_array_equal(pairs, expected)
+        np.testing.assert_array_equal(counts, 1 + np.bincount(expected.ravel(), minlength=350))
+        assert len(expected) > 10
+    pairs, counts = neighbour_pairs(np.zeros((0, 3)), 0.02)
+    assert pairs.shape == (0, 2) and counts.shape == (0,)
+
+
+def test_pixel_indices_and_cells_are_the_clipped_ones():
+    from omip_py.levels.features_allocation import Grid, cell_of
+    from omip_py.levels.features_depth import pixel_indices
+
+    rng = np.random.default_rng(5)
+    grid = Grid(480, 640, 12, 16)
+    for dtype in (np.float32, np.float64):
+        px = np.column_stack([rng.uniform(-20, 660, 2000), rng.uniform(-20, 500, 2000)])
+        px[:6] = [[0.5, 0.5], [639.5, 479.5], [-0.5, 1.5], [2.5, -0.5], [638.5, 478.5], [0, 0]]
+        px = px.astype(dtype)
+        rows, cols = pixel_indices(px, 480, 640)
+        np.testing.assert_array_equal(cols, np.clip(np.rint(px[:, 0]).astype(np.int64), 0, 639))
+        np.testing.assert_array_equal(rows, np.clip(np.rint(px[:, 1]).astype(np.int64), 0, 479))
+        r = np.clip((px[:, 1] * 12 / 480).astype(np.int64), 0, 11)
+        c = np.clip((px[:, 0] * 16 / 640).astype(np.int64), 0, 15)
+        np.testing.assert_array_equal(cell_of(grid, px), r * 16 + c)
