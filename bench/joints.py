@@ -19,7 +19,7 @@ Tables:
 Run::
 
     OPENBLAS_NUM_THREADS=1 python bench/joints.py [--seeds 2] [--suite 320] [--suite-seed 0]
-        [--no-logs]
+        [--suite-dof 3|6] [--no-logs]
 """
 
 from __future__ import annotations
@@ -87,10 +87,15 @@ def _track_row(kind: str, noise: tuple[float, float, float], seeds: int) -> str:
             f"{m(ax_ref):>11s} {m(pt_on):>11s} {m(pt_ref):>11s} {np.mean(us):7.0f}")
 
 
-def suite_results(count: int, config: JointsConfig | None = None, seed: int = 0) -> list[tuple]:
-    """(spec, estimated type) of every track of ``track_suite(count, seed)``."""
+def suite_results(
+    count: int, config: JointsConfig | None = None, seed: int = 0, dof: int | None = None
+) -> list[tuple]:
+    """(spec, estimated type) of every track of ``track_suite(count, seed)``; with ``dof`` 3 or
+    6, of its 3-DoF (positions) or its 6-DoF (poses) tracks only."""
     out = []
     for spec in track_suite(count, seed):
+        if dof is not None and spec.positions_only != (dof == 3):
+            continue
         g = logged_track(spec)
         stamps = None if spec.irregular else g.stamps
         est = estimate_track(poses_to_track(g.poses, spec.positions_only), stamps, config,
@@ -193,6 +198,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=2, help="generated tracks per cell")
     parser.add_argument("--no-logs", action="store_true", help="skip the real logs")
+    parser.add_argument("--suite-dof", type=int, choices=(3, 6), default=None,
+                        help="run only the suite's 3-DoF (positions) or 6-DoF (poses) tracks")
     parser.add_argument("--suite", type=int, default=320,
                         help="tracks of the logged-track suite (0 skips it)")
     parser.add_argument("--suite-seed", type=int, default=0,
@@ -208,7 +215,7 @@ def main() -> None:
     if args.suite:
         print(f"\nLogged-track suite, {args.suite} tracks, seed {args.suite_seed} "
               "(final type of each track)")
-        print_suite(suite_results(args.suite, seed=args.suite_seed))
+        print_suite(suite_results(args.suite, seed=args.suite_seed, dof=args.suite_dof))
     if not args.no_logs:
         print("\nReal articulation logs (refined estimates; right@ = frame from which the type "
               "stays right; ax-fit = axis vs fitted line/circle normal, deg)")
