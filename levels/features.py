@@ -27,7 +27,7 @@ import numpy as np
 
 from omip_py.config import FeaturesConfig
 from omip_py.errors import ConfigError
-from omip_py.estimator import CameraIntrinsics, DepthView, FeaturePrediction, FeatureSet, Frame
+from omip_py.estimator import CameraIntrinsics, FeaturePrediction, FeatureSet, Frame
 from omip_py.levels.features_allocation import (
     Grid,
     allocate,
@@ -223,7 +223,6 @@ class FeatureTracker:
             off_prediction=off,
             new_ids=new_ids,
             lost_ids=lost_ids,
-            view=DepthView(frame.depth, intr),
         )
 
     def predict(self, stamp: float, prediction: FeaturePrediction | None = None) -> None:

@@ -37,7 +37,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
-from omip_py.estimator import BodyPrediction, BodySet, BodyState, FeaturePrediction, FeatureSet
+from omip_py.estimator import (
+    BodyPrediction,
+    BodySet,
+    BodyState,
+    DepthView,
+    FeaturePrediction,
+    FeatureSet,
+)
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
 from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
@@ -155,6 +162,7 @@ class RigidBodyLevel:
         features: FeatureSet,
         prediction: BodyPrediction | None,
         T_c0_ck: np.ndarray | None = None,
+        view: DepthView | None = None,
     ) -> BodySet:
         """Fold one frame of features into the bodies.
 
@@ -162,6 +170,8 @@ class RigidBodyLevel:
             features: level 1's features in the current camera frame k.
             prediction: level 3's kinematic prediction of the body poses at this frame, or None.
             T_c0_ck: the camera pose (4, 4) in camera0 when known (TF), else None.
+            view: the frame's depth image, which the estimated camera's consensus weighs the
+                view's surfaces by (``camera_coverage_depth``), or None.
 
         Returns:
             The bodies in camera0 (static first), the camera pose and the feature-body map.
@@ -174,7 +184,7 @@ class RigidBodyLevel:
         row = _FrameRows(ids)
         self._drop_lost(ids)
 
-        T_cam = self._camera_pose(features, row, T_c0_ck, dt)
+        T_cam = self._camera_pose(features, row, T_c0_ck, dt, view)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
         C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
@@ -211,7 +221,12 @@ class RigidBodyLevel:
             self._freed_from = {i: v for i, v in self._freed_from.items() if i in alive}
 
     def _camera_pose(
-        self, features: FeatureSet, row: _FrameRows, T_c0_ck: np.ndarray | None, dt: float
+        self,
+        features: FeatureSet,
+        row: _FrameRows,
+        T_c0_ck: np.ndarray | None,
+        dt: float,
+        view: DepthView | None,
     ) -> np.ndarray:
         if T_c0_ck is not None:
             self._cam_known = True
@@ -226,7 +241,7 @@ class RigidBodyLevel:
             extrapolated_camera(self._cameras, dt),
             self._camera_rng,
             self.config,
-            features.view,
+            view,
         )
 
     def _correct_static(

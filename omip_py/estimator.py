@@ -154,9 +154,6 @@ class FeatureSet:
         off_prediction: (N,) bool, True where the feature was found away from its prediction.
         new_ids: ids detected in this frame (M,).
         lost_ids: ids alive in the previous frame and lost in this one (L,).
-        view: the frame's depth image and camera (``DepthView``): the surfaces of the view,
-            textured or not, that the level above weighs its camera consensus by; None when
-            not given.
     """
 
     frame_index: int
@@ -169,7 +166,6 @@ class FeatureSet:
     off_prediction: np.ndarray
     new_ids: np.ndarray
     lost_ids: np.ndarray
-    view: DepthView | None = None
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])

@@ -31,6 +31,7 @@ from omip_py.estimator import (
     BodySet,
     BodyState,
     CameraIntrinsics,
+    DepthView,
     FeaturePrediction,
     FeatureSet,
     Frame,
@@ -245,7 +246,8 @@ class Tracker:
         features = level1.correct(frame, feat_pred)
         t1 = time.perf_counter()
         # level 2 also takes the camera pose when it is known (TF, or a static camera)
-        bodies = self.rigid_bodies.correct(features, body_pred, self._camera_pose(frame))
+        bodies = self.rigid_bodies.correct(features, body_pred, self._camera_pose(frame),
+                                           DepthView(frame.depth, frame.intrinsics))
         t2 = time.perf_counter()
         joints = level3.correct(bodies, None)
         t3 = time.perf_counter()
