@@ -30,6 +30,21 @@ def largest_eigenvalues(S: np.ndarray) -> np.ndarray:
 
 
 @compiled()
+def _rotate(
+    app: float, aqq: float, apq: float, g: float, h: float
+) -> tuple[float, float, float, float]:
+    """One Jacobi rotation zeroing ``apq``: the new diagonal entries ``app``, ``aqq`` and the
+    rotated pair (g, h) = (a_pr, a_qr) of the third row r."""
+    theta = (aqq - app) / (2.0 * apq)
+    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0)) if abs(theta) < 1e150 \
+        else 0.5 / abs(theta)
+    t = -t if theta < 0.0 else t
+    c = 1.0 / np.sqrt(t * t + 1.0)
+    s = t * c
+    return app - t * apq, aqq + t * apq, c * g - s * h, s * g + c * h
+
+
+@compiled()
 def _largest(S: np.ndarray, out: np.ndarray) -> None:
     """``largest_eigenvalues`` into ``out`` (N,) by cyclic Jacobi rotations (Golub and Van Loan,
     section 8.5), until the off-diagonal part is below round-off of the diagonal."""
@@ -43,45 +58,16 @@ def _largest(S: np.ndarray, out: np.ndarray) -> None:
             diag = a00 * a00 + a11 * a11 + a22 * a22
             if not off > eps * eps * diag:
                 break
-            # (p, q) = (0, 1), r = 2
+            # the rotations (p, q) = (0, 1), (0, 2), (1, 2); the other two entries of row r
             if a01 != 0.0:
-                theta = (a11 - a00) / (2.0 * a01)
-                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0)) if abs(theta) < 1e150 \
-                    else 0.5 / abs(theta)
-                t = -t if theta < 0.0 else t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                a00 -= t * a01
-                a11 += t * a01
+                a00, a11, a02, a12 = _rotate(a00, a11, a01, a02, a12)
                 a01 = 0.0
-                g, h = a02, a12
-                a02, a12 = c * g - s * h, s * g + c * h
-            # (p, q) = (0, 2), r = 1
             if a02 != 0.0:
-                theta = (a22 - a00) / (2.0 * a02)
-                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0)) if abs(theta) < 1e150 \
-                    else 0.5 / abs(theta)
-                t = -t if theta < 0.0 else t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                a00 -= t * a02
-                a22 += t * a02
+                a00, a22, a01, a12 = _rotate(a00, a22, a02, a01, a12)
                 a02 = 0.0
-                g, h = a01, a12
-                a01, a12 = c * g - s * h, s * g + c * h
-            # (p, q) = (1, 2), r = 0
             if a12 != 0.0:
-                theta = (a22 - a11) / (2.0 * a12)
-                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0)) if abs(theta) < 1e150 \
-                    else 0.5 / abs(theta)
-                t = -t if theta < 0.0 else t
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                a11 -= t * a12
-                a22 += t * a12
+                a11, a22, a01, a02 = _rotate(a11, a22, a12, a01, a02)
                 a12 = 0.0
-                g, h = a01, a02
-                a01, a02 = c * g - s * h, s * g + c * h
         out[n] = max(a00, a11, a22)
 
 
