@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -63,28 +65,42 @@ def _unseen_cells(view: DepthView, cell: float, occupied: np.ndarray, centres: n
     intr = view.intrinsics
     D = view.depth
     h, w = D.shape
-    lo_x = int(np.floor((0.0 - intr.cx) / intr.fx / cell))
-    hi_x = int(np.floor((w - 1.0 - intr.cx) / intr.fx / cell))
-    lo_y = int(np.floor((0.0 - intr.cy) / intr.fy / cell))
-    hi_y = int(np.floor((h - 1.0 - intr.cy) / intr.fy / cell))
-    nx, ny = hi_x - lo_x + 1, hi_y - lo_y + 1
-    taken = np.zeros(nx * ny, bool)
+    (lo_x, hi_x, lo_y, hi_y), xz, yz, u, v = _view_cells(
+        intr.fx, intr.fy, intr.cx, intr.cy, w, h, cell)
+    ny = hi_y - lo_y + 1
+    free = np.ones(xz.size, bool)
     inside = ((occupied[:, 0] >= lo_x) & (occupied[:, 0] <= hi_x) & (occupied[:, 1] >= lo_y)
               & (occupied[:, 1] <= hi_y))
-    taken[(occupied[inside, 0] - lo_x) * ny + (occupied[inside, 1] - lo_y)] = True
-    free = np.flatnonzero(~taken)
-    gi, gj = free // ny + lo_x, free % ny + lo_y
-    xz, yz = (gi + 0.5) * cell, (gj + 0.5) * cell
-    u = np.clip(np.rint(intr.fx * xz + intr.cx), 0, w - 1).astype(np.intp)
-    v = np.clip(np.rint(intr.fy * yz + intr.cy), 0, h - 1).astype(np.intp)
-    zc = np.asarray(D[v, u], dtype=float)
+    free[(occupied[inside, 0] - lo_x) * ny + (occupied[inside, 1] - lo_y)] = False
+    zc = np.asarray(D[v[free], u[free]], dtype=float)
     seen = np.isfinite(zc) & (zc > 0)
     if not seen.any():
         return np.zeros(len(centres))
     zc = zc[seen]
-    points = np.stack([xz[seen] * zc, yz[seen] * zc, zc], axis=1)
+    points = np.stack([xz[free][seen] * zc, yz[free][seen] * zc, zc], axis=1)
     _, nearest = cKDTree(centres).query(points)
     return np.bincount(nearest, minlength=len(centres)).astype(float)
+
+
+@functools.lru_cache(maxsize=8)
+def _view_cells(
+    fx: float, fy: float, cx: float, cy: float, w: int, h: int, cell: float
+) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cells of a camera's view (one per ``cell`` of x/z and y/z, row-major by x/z key):
+    their key bounds (lo_x, hi_x, lo_y, hi_y), their centre directions x/z and y/z, and the
+    pixels (u, v) of those centres, clamped to the image. Fixed for a camera."""
+    lo_x = int(np.floor((0.0 - cx) / fx / cell))
+    hi_x = int(np.floor((w - 1.0 - cx) / fx / cell))
+    lo_y = int(np.floor((0.0 - cy) / fy / cell))
+    hi_y = int(np.floor((h - 1.0 - cy) / fy / cell))
+    ny = hi_y - lo_y + 1
+    k = np.arange((hi_x - lo_x + 1) * ny)
+    xz, yz = (k // ny + lo_x + 0.5) * cell, (k % ny + lo_y + 0.5) * cell
+    u = np.clip(np.rint(fx * xz + cx), 0, w - 1).astype(np.intp)
+    v = np.clip(np.rint(fy * yz + cy), 0, h - 1).astype(np.intp)
+    for a in (xz, yz, u, v):
+        a.setflags(write=False)
+    return (lo_x, hi_x, lo_y, hi_y), xz, yz, u, v
 
 
 def estimate_camera_pose(
