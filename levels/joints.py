@@ -57,7 +57,13 @@ from omip_py.models.joint_filters import (
     make_filters,
 )
 from omip_py.models.joint_filters.base import warm_up as warm_up_filters
-from omip_py.models.joint_models import cross, fit_circle, fit_line, nearest_point_on_line
+from omip_py.models.joint_models import (
+    chi2_threshold,
+    cross,
+    fit_circle,
+    fit_line,
+    nearest_point_on_line,
+)
 
 if TYPE_CHECKING:
     from omip_py.models.refine import RefineResult
@@ -402,7 +408,8 @@ class JointLevel:
             _, _, _, ang, circle_rms = fit_circle(pts)
             sp2 = float(np.trace(pair.history[-1].R) / 3.0)
             gain = n * (line_rms**2 - circle_rms**2) / sp2
-            sweep = float(np.ptp(ang)) if gain >= self.config.curvature_sigmas**2 else 0.0
+            significant = gain >= chi2_threshold(self.config.curvature_sigmas, 2)
+            sweep = float(np.ptp(ang)) if significant else 0.0
             pair.arc = (n, sweep)
         return pair.arc[1]
 

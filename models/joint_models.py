@@ -22,9 +22,12 @@ difference of the positions. Both take a twist ``xi`` and its Jacobian ``Xi = d 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+from scipy.stats import chi2
 
 from omip_py.models import se3
 
@@ -47,6 +50,7 @@ __all__ = [
     "path_spikes",
     "fit_line",
     "fit_circle",
+    "chi2_threshold",
     "nearest_point_on_line",
 ]
 
@@ -333,6 +337,20 @@ def _circle_distances(
     h = X @ n
     radial = np.linalg.norm(X - np.outer(h, n), axis=1)
     return np.sqrt((radial - r) ** 2 + h**2)
+
+
+@lru_cache(maxsize=64)
+def chi2_threshold(sigmas: float, dof: int) -> float:
+    """The chi-square value with ``dof`` degrees of freedom that is exceeded as rarely as a normal
+    deviate exceeds ``sigmas`` (two-sided): a test at the confidence of ``sigmas`` sigmas on a
+    statistic of ``dof`` dimensions.
+
+    Comparing a norm of several dimensions with ``sigmas`` per-dimension sigmas, or a likelihood
+    gain of several parameters with ``sigmas^2``, fails far more often than intended: a circle's
+    gain over a line on a straight path (two parameters, the curvature and its plane) passes
+    ``2^2 = 4`` in 13.5 % of paths, the chi-square threshold at 2 sigmas (6.18) in 4.6 %.
+    """
+    return float(chi2.isf(math.erfc(sigmas / math.sqrt(2.0)), dof))
 
 
 def nearest_point_on_line(p: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -615,9 +615,12 @@ class JointsConfig:
     """... and, for a revolute filter on relative poses, above this rotation (deg)."""
     curvature_sigmas: float = 2.0
     """With positions only, a revolute filter starts once a circle fits the path better than a
-    line by this many noise sigmas (before that its centre is undefined), and a path curves (for
-    ``min_arc_deg``) past the same test. Only a gate: the swept angle decides between a slide and
-    a swing (a 15 deg arc of 35 cm radius under the 3 mm floor gains 3-5 sigma^2 over a line)."""
+    line at the confidence of this many sigmas (before that its centre is undefined), and a path
+    curves (for ``min_arc_deg``) past the same test. The circle adds two parameters to the line
+    (a curvature and the orientation of its plane), so the gain is held to the two-parameter
+    chi-square threshold of that confidence (6.18 at 2 sigmas, passed by 4.6 % of straight
+    paths), not to ``sigmas^2``. Only a gate: the swept angle decides between a slide and a swing
+    (an arc of 35 cm radius under 2 mm of noise passes it after about 16 deg)."""
     reinit_rejections: int = 6
     """A joint filter that rejects this many measurements in a row as outliers restarts."""
     restart_margin_nats: float = 3.0

@@ -9,6 +9,7 @@ from omip_py.config import JointsConfig
 from omip_py.estimator import BodySet, BodyState
 from omip_py.levels.joints import JointLevel, estimate_track
 from omip_py.models import se3
+from omip_py.models.joint_models import chi2_threshold, fit_circle, fit_line
 from omip_py.models.joint_tracks import (
     axis_error_deg,
     generate_track,
@@ -70,13 +71,40 @@ def test_refinement_resists_outliers():
 
 
 @pytest.mark.parametrize("kind", ["revolute_vertical", "revolute_horizontal"])
-def test_positions_only_revolute_once_the_arc_sweeps_15_degrees(kind):
-    g = generate_track(kind, 150, pos_noise_m=0.002, seed=6)
-    est = estimate_track(poses_to_track(g.poses, positions_only=True), g.stamps)
-    start = int(np.argmax(g.values > np.deg2rad(15.0)))
-    wrong = [k for k, t in enumerate(_types(est)) if k >= start and t != "revolute"]
-    assert not wrong, f"wrong type at frames {wrong}; arc past 15 deg from {start}"
-    assert axis_error_deg(est.refined.axis, g.axis) < 1.0
+def test_positions_only_revolute_once_the_arc_sweeps_25_degrees(kind):
+    # A swing of positions (35 cm radius, 2 mm noise) curves significantly (the circle's gain
+    # over a line at 2 sigmas of a two-parameter test) after about 16 deg; the type then follows
+    # within a few samples. Over five draws: revolute for good by 25 deg, by 20 deg typically.
+    settled = []
+    for seed in range(5):
+        g = generate_track(kind, 150, pos_noise_m=0.002, seed=seed)
+        est = estimate_track(poses_to_track(g.poses, positions_only=True), g.stamps,
+                             refine=seed == 0)
+        wrong = [k for k, t in enumerate(_types(est)) if t != "revolute"]
+        settled.append(float(np.rad2deg(g.values[wrong[-1] + 1])) if wrong else 0.0)
+        if seed == 0:
+            assert axis_error_deg(est.refined.axis, g.axis) < 1.0
+    assert max(settled) < 25.0, f"revolute for good from {settled} deg"
+    assert np.median(settled) < 20.0, f"revolute for good from {settled} deg"
+
+
+def test_a_straight_path_of_positions_is_rarely_taken_for_a_curve():
+    # The curvature test that lets a circle start (and rules a slide out) adds two parameters to
+    # a line: at 2 sigmas it must pass at most the 4.6 % of straight paths that a two-sided
+    # 2-sigma test does (the one-parameter threshold of 4 passed about 8 %).
+    rng = np.random.default_rng(0)
+    threshold = chi2_threshold(JointsConfig().curvature_sigmas, 2)
+    passed = []
+    for _ in range(600):
+        n, sigma = int(rng.integers(20, 60)), 0.003
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        pts = np.outer(np.linspace(0.0, rng.uniform(0.05, 0.4), n), d)
+        pts += rng.normal(0.0, sigma, pts.shape)
+        line_rms = fit_line(pts)[2]
+        circle_rms = fit_circle(pts)[4]
+        passed.append(n * (line_rms**2 - circle_rms**2) / sigma**2 >= threshold)
+    assert np.mean(passed) <= 0.046
 
 
 def test_positions_only_prismatic():

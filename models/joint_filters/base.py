@@ -55,8 +55,8 @@ class FilterSettings:
         jump_prob: weight of the jump component of the likelihood (a sudden change of the joint
             value, or of the free motion's pose, between sparse or jerky samples).
         jump_lin: std of a translation jump (m); jump_ang: of a rotation jump (rad).
-        curvature_sigmas: with positions only, a circle is fitted once it beats a line by this
-            many sigmas.
+        curvature_sigmas: with positions only, a circle is fitted once it beats a line at the
+            confidence of this many sigmas (``chi2_threshold(curvature_sigmas, 2)``).
         process_scales: the scales of ``acc_lin`` / ``acc_ang`` among which a model's process
             noise is learned (``FilterBank``; one filter per scale).
         process_switch: share of a bank's weight redistributed uniformly every measurement.
