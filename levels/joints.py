@@ -132,6 +132,7 @@ class _Pair:
     history_probabilities: dict[str, float] = field(default_factory=dict)
     type: str = "rigid"
     arc: tuple[int, float] | None = None  # (history length, swept angle) of the last path fit
+    refits: int = 0  # positions only: the revolute filters' circle refits seen
     # The child's frame of the pair (its body frame moved to its centroid): c here is that frame.
     anchor: np.ndarray = field(default_factory=lambda: np.eye(4))
 
@@ -322,6 +323,17 @@ class JointLevel:
                 born.append((name, True))
             elif f.initialized and not was_initialized:
                 born.append((name, False))
+        if self.kind == "position":
+            # A refit replaces the revolute filter's circle by the circle of the whole path so
+            # far: the circle it replaces was fitted to a shorter arc, whose centre the path did
+            # not fix, and its losses are not the joint's. The refitted joint resumes level with
+            # the best model, as a newly started one does, and must then win by predicting
+            # better (a swing of 64 deg in 31 noisy positions lost 16 nats to the free motion on
+            # its first two circles and never won them back).
+            refits = _refits(pair.filters["revolute"])
+            if refits > pair.refits and not any(name == "revolute" for name, _ in born):
+                born.append(("revolute", False))
+            pair.refits = refits
         for name, ll in lls.items():
             penalty = self.config.occam_nats * _N_PARAMS[name]
             pair.scores[name] = lam * pair.scores[name] + ll - penalty
@@ -694,6 +706,12 @@ def _thin(pair: _Pair) -> None:
         flags = f.rejected[-n:]
         lead = n - len(flags)
         f.rejected = [flags[i - lead] for i in keep if i >= lead]
+
+
+def _refits(model: JointFilter | FilterBank) -> int:
+    """Circle refits of a revolute model's filters (the most among a bank's members)."""
+    members = model.members if isinstance(model, FilterBank) else [model]
+    return max(getattr(f, "n_refits", 0) for f in members)
 
 
 def _estimate(model: JointFilter | FilterBank) -> JointFilter:

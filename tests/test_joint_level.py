@@ -11,9 +11,11 @@ from omip_py.levels.joints import JointLevel, estimate_track
 from omip_py.models import se3
 from omip_py.models.joint_models import chi2_threshold, fit_circle, fit_line
 from omip_py.models.joint_tracks import (
+    LoggedTrackSpec,
     axis_error_deg,
     generate_track,
     line_distance,
+    logged_track,
     poses_to_track,
     significant_frame,
 )
@@ -274,3 +276,35 @@ def test_door_stays_revolute_after_an_occlusion_restarts_its_filter(seed):
     assert est.joint_sets[-1].joints[0].type == "revolute"
     wrong = [k for k, t in enumerate(types) if k >= 120 and t != "revolute"]
     assert not wrong, f"wrong type at frames {wrong} after the occlusion"
+
+
+def _short_positions_track(kind: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    spec = LoggedTrackSpec(
+        kind=kind, positions_only=True, n=32 if kind == "revolute" else int(rng.integers(20, 60)),
+        extent=float(np.deg2rad(55.0)) if kind == "revolute" else 0.3, radius=0.45,
+        horizontal=False, rot_noise_deg=1.0,
+        pos_noise_m=0.005 if kind == "revolute" else float(rng.uniform(0.002, 0.008)),
+        outlier_rate=0.0, flip_rate=0.0, stops=0 if kind == "revolute" else int(rng.integers(0, 2)),
+        reversal=False, irregular=False, seed=seed,
+    )
+    g = logged_track(spec)
+    return poses_to_track(g.poses, positions_only=True), g.stamps
+
+
+def test_a_short_fast_swing_of_positions_is_revolute():
+    # 55 deg in 32 positions, 45 cm radius, 5 mm noise: the first circles, fitted to a few
+    # degrees of arc, are far off and mispredict; each refit to the whole path resumes the joint
+    # level with the best model instead of keeping its first circles' losses (without it 7 of
+    # these 10 ended disconnected: the free motion had won by then).
+    types = [estimate_track(*_short_positions_track("revolute", seed), refine=False).online.type
+             for seed in range(10)]
+    assert types == ["revolute"] * 10
+
+
+def test_a_short_free_path_of_positions_stays_disconnected():
+    # The control: free paths of 20-60 positions whose revolute filters refit their circles as
+    # often do not become joints.
+    types = [estimate_track(*_short_positions_track("free", seed), refine=False).online.type
+             for seed in range(10)]
+    assert types == ["disconnected"] * 10

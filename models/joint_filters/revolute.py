@@ -50,6 +50,7 @@ class RevoluteFilter(JointFilter):
         self.B = tangent_basis(self.axis)
         self.point = np.zeros(3)
         self._fit_travel = 0.0
+        self.n_refits = 0  # circles refitted to the whole path while tracking
 
     def _try_initialize(self, m: Measurement, history: list[Measurement]) -> None:
         if self.pose:
@@ -141,6 +142,8 @@ class RevoluteFilter(JointFilter):
             ang_std = min(ang_std, max(_block_std(P[:2, :2]), ang_shift))
             pt_std = min(pt_std, max(_block_std(P[2:4, 2:4]), pt_shift))
         first = not self.initialized
+        if not first:
+            self.n_refits += 1
         self._start(n, p, theta, rate, ang_std, pt_std, theta_std, dt, rate_var)
         if first:
             self._replay(history, 4, float(ang[1]), theta_std, self.settings.free_ang_speed)
