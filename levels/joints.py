@@ -59,9 +59,8 @@ from omip_py.models.joint_filters import (
 from omip_py.models.joint_filters.base import warm_up as warm_up_filters
 from omip_py.models.joint_models import (
     chi2_threshold,
+    circle_gain,
     cross,
-    fit_circle,
-    fit_line,
     nearest_point_on_line,
 )
 
@@ -416,10 +415,8 @@ class JointLevel:
         n = len(pair.history)
         if pair.arc is None or n - pair.arc[0] >= _ARC_REFIT_EVERY:
             pts = np.array([h.x for h in pair.history])
-            _, _, line_rms = fit_line(pts)
-            _, _, _, ang, circle_rms = fit_circle(pts)
             sp2 = float(np.trace(pair.history[-1].R) / 3.0)
-            gain = n * (line_rms**2 - circle_rms**2) / sp2
+            gain, (_, _, _, ang, _) = circle_gain(pts, sp2)
             significant = gain >= chi2_threshold(self.config.curvature_sigmas, 2)
             sweep = float(np.ptp(ang)) if significant else 0.0
             pair.arc = (n, sweep)

@@ -50,6 +50,7 @@ __all__ = [
     "path_spikes",
     "fit_line",
     "fit_circle",
+    "circle_gain",
     "chi2_threshold",
     "nearest_point_on_line",
 ]
@@ -339,6 +340,17 @@ def _circle_distances(
     return np.sqrt((radial - r) ** 2 + h**2)
 
 
+def circle_gain(
+    points: np.ndarray, variance: float
+) -> tuple[float, tuple[np.ndarray, np.ndarray, float, np.ndarray, float]]:
+    """How much better a circle fits points (N, 3) than a line, in units of a per-axis noise
+    ``variance`` (m^2): ``N (line_rms^2 - circle_rms^2) / variance``, with the circle's fit
+    (``fit_circle``). Significant past ``chi2_threshold(sigmas, 2)``."""
+    _, _, line_rms = fit_line(points)
+    fit = fit_circle(points)
+    return len(points) * (line_rms**2 - fit[4] ** 2) / variance, fit
+
+
 @lru_cache(maxsize=64)
 def chi2_threshold(sigmas: float, dof: int) -> float:
     """The chi-square value with ``dof`` degrees of freedom that is exceeded as rarely as a normal
@@ -348,7 +360,9 @@ def chi2_threshold(sigmas: float, dof: int) -> float:
     Comparing a norm of several dimensions with ``sigmas`` per-dimension sigmas, or a likelihood
     gain of several parameters with ``sigmas^2``, fails far more often than intended: a circle's
     gain over a line on a straight path (two parameters, the curvature and its plane) passes
-    ``2^2 = 4`` in 13.5 % of paths, the chi-square threshold at 2 sigmas (6.18) in 4.6 %.
+    ``2^2 = 4`` in 13.5 % of paths in theory, the chi-square threshold at 2 sigmas (6.18) in
+    4.6 % (measured on 2,000 straight paths of 20-60 points: 8.4 % and 2.8 %, the fits' trimming
+    of outlying points taking some of the gain).
     """
     return float(chi2.isf(math.erfc(sigmas / math.sqrt(2.0)), dof))
 

@@ -9,7 +9,7 @@ from omip_py.config import JointsConfig
 from omip_py.estimator import BodySet, BodyState
 from omip_py.levels.joints import JointLevel, estimate_track
 from omip_py.models import se3
-from omip_py.models.joint_models import chi2_threshold, fit_circle, fit_line
+from omip_py.models.joint_models import chi2_threshold, circle_gain
 from omip_py.models.joint_tracks import (
     LoggedTrackSpec,
     axis_error_deg,
@@ -103,9 +103,7 @@ def test_a_straight_path_of_positions_is_rarely_taken_for_a_curve():
         d /= np.linalg.norm(d)
         pts = np.outer(np.linspace(0.0, rng.uniform(0.05, 0.4), n), d)
         pts += rng.normal(0.0, sigma, pts.shape)
-        line_rms = fit_line(pts)[2]
-        circle_rms = fit_circle(pts)[4]
-        passed.append(n * (line_rms**2 - circle_rms**2) / sigma**2 >= threshold)
+        passed.append(circle_gain(pts, sigma**2)[0] >= threshold)
     assert np.mean(passed) <= 0.046
 
 

@@ -17,8 +17,7 @@ from omip_py.models.joint_filters.base import (
 from omip_py.models.joint_models import (
     REVOLUTE,
     chi2_threshold,
-    fit_circle,
-    fit_line,
+    circle_gain,
     nearest_point_on_line,
     perturb_axis,
     revolute_twist,
@@ -106,12 +105,10 @@ class RevoluteFilter(JointFilter):
         x0 = self.T_ref0[:3, 3]
         pts = np.vstack([x0, np.array([h.x for h in history])])
         sp = _position_noise(m.R)
-        _, _, line_rms = fit_line(pts)
-        n, centre, r, ang, circle_rms = fit_circle(pts)
         # A circle's centre is only defined once the path curves beyond the noise: the fit's
         # gain over a line must be significant (a chi-square test of the two parameters a circle
         # adds: its curvature and the orientation of its plane).
-        gain = len(pts) * (line_rms**2 - circle_rms**2) / sp**2
+        gain, (n, centre, r, ang, _) = circle_gain(pts, sp**2)
         if gain < chi2_threshold(self.settings.curvature_sigmas, 2):
             return
         # A point's angle about a centre is defined only when the point is several noise sigmas
