@@ -35,6 +35,7 @@ __all__ = [
     "join_along_joint",
     "joint_motion",
     "near_members",
+    "on_resting_surface",
     "review_members",
     "track_ratios",
 ]
@@ -101,7 +102,7 @@ def assign_free(
         return
     frames, pts, covs = history.tracks(free)
     run = _runs(~np.isnan(pts[..., 0]))
-    owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config)
+    owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config, static)
     for body_id in sorted({int(o) for o in owner if o >= 0}):
         sel = owner == body_id
         L = int(run[sel].min())
@@ -117,11 +118,16 @@ def explaining_body(
     run: np.ndarray,
     freed_from: FreedFrom,
     config: RigidBodiesConfig,
+    static: Members | None = None,
 ) -> np.ndarray:
     """The body that explains each feature's track, or -1.
 
     The track chi-square (``track_ratios``), relative to its gate, must pass, and the
-    second-best body must do ``assign_margin`` times worse.
+    second-best body must do ``assign_margin`` times worse. A track that the static body and a
+    resting body explain alike (both still) goes to the resting body when the feature lies on
+    the surface that body has held and ``assign_margin`` times farther from every feature of the
+    static body (``static``, ``on_resting_surface``): a part that has stopped keeps the features
+    detected on it since.
 
     Args:
         bodies: the moving bodies.
@@ -152,6 +158,15 @@ def explaining_body(
     # window) stays free until their motions tell them apart.
     ok = (best < 1.0) & (second > c.assign_margin * best)
     owner = np.where(ok, ids_of[order[0]], -1)
+    if static is not None and len(ids_of) > 1:
+        first, other = ids_of[order[0]], ids_of[order[1]]
+        tie = ~ok & (best < 1.0) & (second < 1.0)
+        tie &= (first == STATIC_BODY) | (other == STATIC_BODY)
+        resting = np.where(first == STATIC_BODY, other, first)
+        for body_id in sorted(set(resting[tie].tolist())):
+            sel = np.flatnonzero(tie & (resting == body_id))
+            on = on_resting_surface(by_id[body_id], static, pts[-1, sel], c)
+            owner[sel[on]] = body_id
     owner[_near_unborn_motion(ids, pts[-1], run, recent, frames[-1], owner, c)] = -1
     return owner
 
@@ -191,14 +206,31 @@ def _near_unborn_motion(
     return out
 
 
+def on_resting_surface(body: Body, static: Members, points: np.ndarray,
+                       config: RigidBodiesConfig) -> np.ndarray:
+    """Mask (M,) of the points (M, 3) in camera0 that lie on the surface ``body`` has held
+    (within its link distance of one of its members or held surface points, where its pose puts
+    them) and ``assign_margin`` times farther from every member of the static body: where a
+    resting part and the static scene both explain a still track, where the point lies decides."""
+    surface = np.concatenate([body.members.points_b, body.surface])
+    if len(surface) == 0 or len(points) == 0:
+        return np.zeros(len(points), bool)
+    p = np.nan_to_num(points, nan=1e9)
+    d_body, _ = cKDTree(se3.transform_points(body.est.pose, surface)).query(p, k=1)
+    if len(static.points_b):
+        d_static, _ = cKDTree(static.points_b).query(p, k=1)
+    else:
+        d_static = np.full(len(points), np.inf)
+    near = d_body <= link_distance(surface, config)
+    return near & (d_static > config.assign_margin * d_body)
+
+
 def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
     """Mask (M,) of the points (M, 3) in camera0 now within ``link_m`` of one of the body's
-    features (where its pose puts them), or ``link_spacing`` times their spacing. A body with
-    fewer than ``keep_features`` in view is looked for where the surface it has held is: a part
-    whose first features turned out of view is recognised by where they were."""
-    surface = body.members.points_b
-    if len(surface) < body.keep_minimum(config):
-        surface = np.concatenate([surface, body.surface])
+    features or of the surface it has held (where its pose puts them), or ``link_spacing`` times
+    their spacing: a part whose first features turned out of view is recognised by where they
+    were, and a large part that holds a few features now is still looked for all over."""
+    surface = np.concatenate([body.members.points_b, body.surface])
     if len(surface) == 0:
         return np.zeros(len(points), bool)
     where = se3.transform_points(body.est.pose, surface)
