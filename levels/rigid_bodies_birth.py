@@ -137,7 +137,11 @@ def _births_in_segment(
         # ones, if enough, have tracked more of it: their longer window is tried when the
         # short one has not moved enough to found a body.
         longest = int(np.argmax(counts >= config.min_features))
-        if longest < windows[0]:
+        if counts[windows[0]] < config.min_features:
+            # That window holds fewer features than a body needs (a part whose features came
+            # and went): the longest window that holds enough is the only one that can found it.
+            windows = [longest]
+        elif longest < windows[0]:
             windows.append(longest)
         found = None
         for w in windows:

@@ -84,3 +84,27 @@ def test_a_part_whose_features_are_all_young_founds_its_body_beside_a_still_majo
     centre = part.mean(axis=0)
     travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
     assert abs(np.linalg.norm(travel) - 0.005 * (frames - 1 - young_from)) < 0.005
+
+
+def test_a_part_whose_features_came_and_went_founds_its_body_over_the_window_that_holds_enough():
+    # 13 features tracked all along, one more from frame 5 and three more from frame 15: the
+    # window where most are present (14 from frame 5) holds fewer than the 15 a body needs; the
+    # one from frame 15 holds 17 and has moved 42 mm (3 mm a frame).
+    rng = np.random.default_rng(8)
+    n, frames = 17, 30
+    front = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
+                             np.full(n, 1.2)])
+    born = np.array([0] * 13 + [5] + [15] * 3)
+    ids = np.arange(n, dtype=np.int64)
+    history = FeatureHistory(frames)
+    cov = np.tile(np.eye(3) * 0.002**2, (n, 1, 1))
+    for k in range(frames):
+        alive = born <= k
+        pts = front + AXIS * 0.003 * k + rng.normal(0, 0.001, front.shape)
+        history.add(k, ids[alive], pts[alive], cov[alive])
+    stamps = {k: k / 30.0 for k in range(frames)}
+    segmentation = Segmentation(ids, np.zeros(n, np.int64), 1)
+    births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
+                         np.random.default_rng(0))
+    assert len(births) == 1
+    assert len(births[0].ids) == 17
