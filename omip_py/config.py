@@ -330,7 +330,7 @@ class RigidBodiesConfig:
     median nearest-neighbour distance if larger: a newborn body keeps the largest group of its
     consensus in which every feature lies this near another (a neighbouring part moving alike for
     a few frames is left out), and a free feature joins a moving body only this near one of its
-    features."""
+    features or of the surface it has held."""
     link_spacing: float = 3.0
     """See ``link_m``: the link in units of the features' median nearest-neighbour distance."""
     birth_max_per_segment: int = 3
