@@ -209,20 +209,28 @@ def _near_unborn_motion(
 def on_resting_surface(body: Body, static: Members, points: np.ndarray,
                        config: RigidBodiesConfig) -> np.ndarray:
     """Mask (M,) of the points (M, 3) in camera0 that lie on the surface ``body`` has held
-    (within its link distance of one of its members or held surface points, where its pose puts
-    them) and ``assign_margin`` times farther from every member of the static body: where a
-    resting part and the static scene both explain a still track, where the point lies decides."""
-    surface = np.concatenate([body.members.points_b, body.surface])
-    if len(surface) == 0 or len(points) == 0:
-        return np.zeros(len(points), bool)
-    p = np.nan_to_num(points, nan=1e9)
-    d_body, _ = cKDTree(se3.transform_points(body.est.pose, surface)).query(p, k=1)
-    if len(static.points_b):
-        d_static, _ = cKDTree(static.points_b).query(p, k=1)
+    (``near_members``) and ``assign_margin`` times farther from every member of the static body:
+    where a resting part and the static scene both explain a still track, where the point lies
+    decides."""
+    d_body, link = _surface_distance(body, points, config)
+    if len(static.points_b) and len(points):
+        d_static, _ = cKDTree(static.points_b).query(np.nan_to_num(points, nan=1e9), k=1)
     else:
         d_static = np.full(len(points), np.inf)
-    near = d_body <= link_distance(surface, config)
-    return near & (d_static > config.assign_margin * d_body)
+    return (d_body <= link) & (d_static > config.assign_margin * d_body)
+
+
+def _surface_distance(body: Body, points: np.ndarray, config: RigidBodiesConfig
+                      ) -> tuple[np.ndarray, float]:
+    """Distance (M,) of the points (M, 3) in camera0 to the nearest of the body's members and
+    held surface points (where its pose puts them; inf for a body that holds none), and the
+    body's link distance."""
+    surface = np.concatenate([body.members.points_b, body.surface])
+    if len(surface) == 0 or len(points) == 0:
+        return np.full(len(points), np.inf), config.link_m
+    where = se3.transform_points(body.est.pose, surface)
+    d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
+    return d, link_distance(surface, config)
 
 
 def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
@@ -230,12 +238,8 @@ def near_members(body: Body, points: np.ndarray, config: RigidBodiesConfig) -> n
     features or of the surface it has held (where its pose puts them), or ``link_spacing`` times
     their spacing: a part whose first features turned out of view is recognised by where they
     were, and a large part that holds a few features now is still looked for all over."""
-    surface = np.concatenate([body.members.points_b, body.surface])
-    if len(surface) == 0:
-        return np.zeros(len(points), bool)
-    where = se3.transform_points(body.est.pose, surface)
-    d, _ = cKDTree(where).query(np.nan_to_num(points, nan=1e9), k=1)
-    return d <= link_distance(surface, config)
+    d, link = _surface_distance(body, points, config)
+    return d <= link
 
 
 def track_ratios(

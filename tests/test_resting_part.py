@@ -47,8 +47,7 @@ def _door_scene(seed: int = 2):
     est = BodyEstimate(pose, np.zeros(6), np.eye(12) * 1e-6)
     body = Body(id=1, first_frame=0, est=est, members=Members(),
                 poses={k: pose for k in range(FRAMES)})
-    body.add_members(np.arange(1000, 1008, dtype=np.int64),
-                     se3.transform_points(np.eye(4), members_b))
+    body.add_members(np.arange(1000, 1008, dtype=np.int64), members_b)
     body.surface = np.concatenate([body.surface, surface_b])
     groups = {"door": new_door, "frame": new_frame, "wall": new_wall}
     ids, start = {}, 2000
