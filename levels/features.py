@@ -49,6 +49,7 @@ from omip_py.levels.features_depth import (
     trackable_mask,
 )
 from omip_py.levels.features_depth import warm_up as warm_up_depth
+from omip_py.levels.features_edges import own_surface_lk
 from omip_py.levels.features_gftt import warm_up as warm_up_corners
 from omip_py.levels.ids import isin_ids
 from omip_py.models import small_arrays
@@ -120,6 +121,8 @@ class FeatureTracker:
     def reset(self) -> None:
         """Forget every feature (the next frame starts afresh); ids are still never reused."""
         self._grey: np.ndarray | None = None
+        self._depth: np.ndarray | None = None
+        self._max_residual = math.inf
         self._shape: tuple[int, int] | None = None
         self._ids = np.zeros(0, np.int64)
         self._pixels = np.zeros((0, 2), np.float32)
@@ -207,6 +210,7 @@ class FeatureTracker:
         lost_ids = np.sort(prev_ids[~alive])
 
         self._grey = grey
+        self._depth = frame.depth
         self._frames += 1
         self._shape = grey.shape
         self._ids, self._pixels, self._points, self._ages = ids, pixels, points, ages
@@ -259,14 +263,22 @@ class FeatureTracker:
         found: np.ndarray,
         ok: np.ndarray,
         reference: np.ndarray,
+        grey: np.ndarray | None = None,
+        start: np.ndarray | None = None,
+        prev_z: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Check tracked pixels against the frame: inside the image and on the trackable mask,
         a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m`` (or the
         depth noise, ``jump_noise_sigmas``, where that is larger).
 
+        A track that lands beside a depth edge (off the mask, its depth window clean) is refined
+        over the pixels of its own surface from ``start`` (N, 2), its previous pixel at depth
+        ``prev_z`` (N,), in ``grey`` (``features_edges``), and kept where that succeeds
+        (``edge_tracking``).
+
         Returns:
-            the pixels (N, 2) (zeros where non-finite), their 3D points (N, 3) and ``ok`` (N,)
-            with the failures removed.
+            the pixels (N, 2) (zeros where non-finite), their 3D points (N, 3), ``ok`` (N,)
+            with the failures removed, and (N,) the kept tracks refined on their own surface.
         """
         c = self.config
         h, w = mask.shape
@@ -275,13 +287,44 @@ class FeatureTracker:
         ok &= (found[:, 0] >= 0) & (found[:, 0] <= w - 1)
         ok &= (found[:, 1] >= 0) & (found[:, 1] <= h - 1)
         rows, cols = pixel_indices(found, h, w)
-        ok &= mask[rows, cols] > 0
+        on_mask = mask[rows, cols] > 0
         z, z_ok = robust_depth(frame.depth, found, c)
-        ok &= z_ok
+        refined = np.zeros(found.shape[0], bool)
+        beside = np.flatnonzero(ok & ~on_mask & z_ok)
+        if (c.edge_tracking and grey is not None and start is not None and prev_z is not None
+                and self._depth is not None and self._grey is not None and beside.size):
+            px, good = self._own_surface(self._grey, grey, self._depth, start[beside],
+                                         found[beside], prev_z[beside], frame.depth, z[beside])
+            idx = beside[good]
+            if idx.size:
+                found[idx] = px[good]
+                z[idx], z_ok[idx] = robust_depth(frame.depth, found[idx], c)
+                on_mask[idx] = refined[idx] = True
+        ok &= on_mask & z_ok
         points = frame.intrinsics.backproject(found, np.nan_to_num(z, nan=1.0))
         noise = c.jump_noise_sigmas * math.sqrt(2.0) * c.depth_noise_coeff * points[:, 2] ** 2
         ok &= row_norms(points - reference) <= np.maximum(c.max_jump_m, noise)
-        return found, points, ok
+        return found, points, ok, refined & ok
+
+    def _own_surface(self, src: np.ndarray, dst: np.ndarray, src_depth: np.ndarray,
+                     start: np.ndarray, guess: np.ndarray, z0: np.ndarray,
+                     dst_depth: np.ndarray, z1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``own_surface_lk`` from ``src`` (its depth ``src_depth``) to ``dst`` with the level's
+        settings: the refined pixels (M, 2) float32 and where they are kept (M,), inside the
+        image's border."""
+        c = self.config
+        h, w = dst.shape
+        res = own_surface_lk(
+            src, dst, src_depth, start, guess, z0, dst_depth, z1,
+            half_window=c.lk_window_px // 2, edge_abs_m=c.depth_edge_abs_m,
+            edge_scale=c.depth_edge_sigmas * c.depth_noise_coeff,
+            noise_sigma=self._image_sigma or 1.0, max_residual=self._max_residual,
+            min_own_share=c.edge_min_own_share, min_texture=c.edge_min_texture,
+        )
+        px = res.pixels.astype(np.float32)
+        good = res.ok & (px[:, 0] >= c.border_px) & (px[:, 0] <= w - 1 - c.border_px)
+        good &= (px[:, 1] >= c.border_px) & (px[:, 1] <= h - 1 - c.border_px)
+        return px, good
 
     def _track(
         self,
@@ -345,8 +388,11 @@ class FeatureTracker:
         # The mean absolute difference of two noisy patches is 2 sigma / sqrt(pi) where they match.
         self._residual_sigma = median * math.sqrt(math.pi) / 2.0 if ok.any() else math.inf
         max_residual = max(c.residual_floor, c.residual_factor * median)
+        self._max_residual = max_residual
         ok &= residual <= max_residual
-        found, points, ok = self._check(frame, mask, found, ok, reference)
+        prev_z = self._points[:, 2]
+        found, points, ok, refined = self._check(frame, mask, found, ok, reference, grey, start,
+                                                 prev_z)
         in_gate = row_norms(found - guess) <= gate
         candidate = ok & (~has_pred | in_gate)
         off = unusable.copy()
@@ -356,9 +402,10 @@ class FeatureTracker:
             s = start[retrack]
             f2, ok2, res2 = self._lk(prev_grey, grey, s, s, c.lk_pyramid_levels)
             ok2 &= res2 <= max_residual
-            f2, p2, ok2 = self._check(frame, mask, f2, ok2, self._points[retrack])
+            f2, p2, ok2, r2 = self._check(frame, mask, f2, ok2, self._points[retrack], grey,
+                                          s, prev_z[retrack])
             good = retrack[ok2]
-            found[good], points[good] = f2[ok2], p2[ok2]
+            found[good], points[good], refined[good] = f2[ok2], p2[ok2], r2[ok2]
             candidate[good] = True
             off[good] = row_norms(f2[ok2] - guess[good]) > gate[good]
             # A guided track that passed every check but left the gate is kept (flagged) when the
@@ -367,11 +414,20 @@ class FeatureTracker:
             candidate[fallback] = True
             off[fallback] = True
 
-        cand = np.flatnonzero(candidate)
+        cand = np.flatnonzero(candidate & ~refined)
         if cand.size:
             back, ok_back, _ = self._lk(
                 grey, prev_grey, found[cand], start[cand], c.fb_pyramid_levels
             )
+            ok_back &= row_norms(back - start[cand]) <= c.fb_max_error_px
+            candidate[cand[~ok_back]] = False
+        # A track refined on its own surface is checked backwards on its own surface too (the
+        # far side would drag the plain backward track as it dragged the forward one).
+        cand = np.flatnonzero(candidate & refined)
+        if cand.size:
+            back, ok_back = self._own_surface(grey, prev_grey, frame.depth, found[cand],
+                                              start[cand], points[cand, 2], self._depth,
+                                              self._points[cand, 2])
             ok_back &= row_norms(back - start[cand]) <= c.fb_max_error_px
             candidate[cand[~ok_back]] = False
         cand = np.flatnonzero(candidate)

@@ -194,6 +194,19 @@ class FeaturesConfig:
     Keep it at least half the LK window: a window that straddles an edge whose far side moves
     differently drags the feature along (measured on the plane tests: 0.6 px drift at 5 px for a
     15 px window, none at 7 px)."""
+    edge_tracking: bool = True
+    """A tracked feature that lands within that band, its depth window clean, is refined over the
+    pixels of its own surface (its depth in the previous frame) and kept where that succeeds
+    (``levels/features_edges.py``): where a part leaves its carcass, a depth edge opens along its
+    border, and the corners of its texture that meet the border are otherwise dropped as it starts
+    to move. New features are still detected away from the band."""
+    edge_min_own_share: float = 0.4
+    """A feature beside a depth edge is kept when at least this share of its LK window lies on its
+    own surface."""
+    edge_min_texture: float = 4.0
+    """A feature beside a depth edge is kept when its own pixels' texture (the smaller eigenvalue
+    of their mean gradient outer product) is at least this many times the gradient noise variance:
+    the own side alone must fix the feature in both directions."""
     depth_window_px: int = 2
     """Half side of the window whose median valid depth is a feature's depth (2 -> 5x5)."""
     depth_min_valid_fraction: float = 0.5

@@ -99,7 +99,15 @@ def test_covered_background_features_are_rejected_not_dragged():
         err, part, now = run.errors(fs, k)
         assert np.all(part == now), f"frame {k}: {np.sum(part != now)} tracks jumped plane"
         assert np.all(err < 0.3)
-    assert sum(s.lost_ids.size for s in run.sets) > 5  # background really got covered
+    # every background feature of frame 0 that the foreground has covered by the last frame is
+    # lost, and there were some
+    first = run.sets[0]
+    truth, part0 = planes.true_pixels(first.pixels, 0, 11)
+    lab = planes.labels(11)
+    covered = (part0 == 0) & (lab[np.rint(truth[:, 1]).astype(int),
+                                  np.rint(truth[:, 0]).astype(int)] == 1)
+    assert covered.sum() >= 3
+    assert not np.isin(first.ids[covered], run.sets[-1].ids).any()
 
 
 def test_large_jump_found_with_prediction_and_rejected_without():
