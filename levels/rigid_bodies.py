@@ -184,7 +184,7 @@ class RigidBodyLevel:
         row = _FrameRows(ids)
         self._drop_lost(ids)
 
-        T_cam = self._camera_pose(features, row, T_c0_ck, dt, view)
+        T_cam, measured = self._camera_pose(features, row, T_c0_ck, dt, view)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
         C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
@@ -209,7 +209,7 @@ class RigidBodyLevel:
         self._frame, self._stamp = k, stamp
         self._cameras = (self._cameras + [(stamp, T_cam)])[-2:]
         self._last = (ids, z, C)
-        return self._body_set(k, stamp, T_cam, row, z)
+        return self._body_set(k, stamp, T_cam, row, z, measured)
 
     def _drop_lost(self, ids: np.ndarray) -> None:
         self._static.keep(isin_ids(self._static.ids, ids))
@@ -227,12 +227,14 @@ class RigidBodyLevel:
         T_c0_ck: np.ndarray | None,
         dt: float,
         view: DepthView | None,
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, bool]:
+        """The camera pose ``T_c0_ck`` (4, 4) at this frame and whether it was measured (given,
+        taken as static, or determined by the static body's features)."""
         if T_c0_ck is not None:
             self._cam_known = True
-            return np.asarray(T_c0_ck, dtype=float)
+            return np.asarray(T_c0_ck, dtype=float), True
         if self.static_camera or self._frame is None:
-            return np.eye(4)
+            return np.eye(4), True
         rows = row.of(self._static.ids)
         return fit_camera_pose(
             self._static,
@@ -473,7 +475,8 @@ class RigidBodyLevel:
         return np.diag([rot] * 3 + [c.pose_cov_floor_m**2] * 3)
 
     def _body_set(
-        self, k: int, stamp: float, T_cam: np.ndarray, row: _FrameRows, z: np.ndarray
+        self, k: int, stamp: float, T_cam: np.ndarray, row: _FrameRows, z: np.ndarray,
+        camera_measured: bool = True,
     ) -> BodySet:
         floor = self._pose_cov_floor()
 
@@ -524,7 +527,7 @@ class RigidBodyLevel:
                 )
             )
             feature_body.update(dict.fromkeys(b.members.ids.tolist(), b.id))
-        return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body)
+        return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body, camera_measured)
 
     def predict(self, stamp: float, prediction: BodyPrediction | None = None) -> FeaturePrediction:
         """Predicted 3D position and covariance of every assigned feature at ``stamp``.

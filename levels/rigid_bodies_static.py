@@ -21,8 +21,9 @@ def fit_camera_pose(
     rng: np.random.Generator,
     config: RigidBodiesConfig,
     view: DepthView | None = None,
-) -> np.ndarray:
-    """The camera pose ``T_c0_ck`` (4, 4) by RANSAC over the static body's features.
+) -> tuple[np.ndarray, bool]:
+    """The camera pose ``T_c0_ck`` (4, 4) by RANSAC over the static body's features, and
+    whether they determined it (else the pose is ``prior``).
 
     Args:
         static: the static body's members (coordinates in camera0).
@@ -49,7 +50,7 @@ def fit_camera_pose(
         predicted_share=c.camera_predicted_share,
         view=view if c.camera_coverage_depth else None,
     )
-    return prior if fit is None else fit.T
+    return (prior, False) if fit is None else (fit.T, True)
 
 
 def extrapolated_camera(cameras: list[tuple[float, np.ndarray]], dt: float) -> np.ndarray:

@@ -213,6 +213,9 @@ class BodySet:
         bodies: the valid bodies, the static one first.
         feature_body: dict feature id -> body id for the features assigned to a body
             (free features are absent).
+        camera_measured: False when the camera's pose was to be estimated and the static
+            scene's features in view did not determine it: ``T_c0_ck`` is then the last
+            frames' motion carried on, and drifts.
     """
 
     frame_index: int
@@ -220,6 +223,7 @@ class BodySet:
     T_c0_ck: np.ndarray
     bodies: tuple[BodyState, ...]
     feature_body: dict[int, int] = field(default_factory=dict)
+    camera_measured: bool = True
 
     def body(self, body_id: int) -> BodyState | None:
         for b in self.bodies:

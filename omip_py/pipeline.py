@@ -46,6 +46,17 @@ __all__ = ["FrameEstimate", "Result", "Tracker", "iter_estimates", "run"]
 LEVELS = ("features", "rigid_bodies", "joints")
 
 
+def frame_runs(frames: list[int]) -> str:
+    """Frame indices (sorted) as runs: ``"61-120, 130, 140-299"``."""
+    runs: list[list[int]] = []
+    for k in frames:
+        if runs and k == runs[-1][1] + 1:
+            runs[-1][1] = k
+        else:
+            runs.append([k, k])
+    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
+
+
 @dataclass(frozen=True)
 class FrameEstimate:
     """Everything estimated at one frame.
@@ -186,6 +197,9 @@ class Tracker:
         self.last: FrameEstimate | None = None
         self.last_frame: Frame | None = None
         self.warnings: list[str] = []
+        self.camera_unmeasured: list[int] = []
+        """Frames whose camera pose was to be estimated and could not be (``BodySet``'s
+        ``camera_measured``)."""
 
     def update(
         self,
@@ -260,10 +274,25 @@ class Tracker:
         for k, v in ms.items():
             self.level_ms_total[k] += v
         self.frames_processed += 1
+        if not bodies.camera_measured:
+            self.camera_unmeasured.append(frame.index)
         self.last_frame = frame
         self.last = FrameEstimate(frame.index, frame.stamp, bodies.T_c0_ck, features, bodies,
                                   joints, ms)
         return self.last
+
+    def _camera_warning(self) -> list[str]:
+        """The warning for the frames whose camera pose could not be measured, if any."""
+        frames = self.camera_unmeasured
+        if not frames:
+            return []
+        return [
+            f"the camera's pose could not be measured from the static scene at {len(frames)} of "
+            f"{self.frames_processed} frames ({frame_runs(frames)}): too few of its features "
+            "were in view, and its last motion was carried on, so the poses, axes and values "
+            f"after frame {frames[0]} may be off; give the recording's TF, or --static-camera "
+            "for a camera that does not move, or keep more of the static scene in view"
+        ]
 
     def finish(
         self,
@@ -291,7 +320,7 @@ class Tracker:
             joints=joints,
             online_joints=online,
             tree_edges=list(last.joints.tree_edges) if last else [],
-            warnings=[*warnings, *self.warnings],
+            warnings=[*warnings, *self.warnings, *self._camera_warning()],
             config=self.config,
             timing={
                 "wall_s": round(wall, 3),

@@ -52,6 +52,7 @@ class OutputWriter:
             "frame": est.frame_index,
             "stamp": est.stamp,
             "camera_pose": est.camera_pose,
+            "camera_measured": est.bodies.camera_measured,
             "bodies": [{"id": b.id, "pose": b.pose} for b in est.bodies.bodies],
             "joints": [joint_to_dict(j) for j in est.joints.joints],
         }
