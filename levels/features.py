@@ -266,7 +266,7 @@ class FeatureTracker:
         grey: np.ndarray | None = None,
         start: np.ndarray | None = None,
         prev_z: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Check tracked pixels against the frame: inside the image and on the trackable mask,
         a robust depth, and a 3D jump from ``reference`` (N, 3) within ``max_jump_m`` (or the
         depth noise, ``jump_noise_sigmas``, where that is larger).
@@ -424,7 +424,7 @@ class FeatureTracker:
         # A track refined on its own surface is checked backwards on its own surface too (the
         # far side would drag the plain backward track as it dragged the forward one).
         cand = np.flatnonzero(candidate & refined)
-        if cand.size:
+        if cand.size and self._depth is not None:  # refined only where the last depth is held
             back, ok_back = self._own_surface(grey, prev_grey, frame.depth, found[cand],
                                               start[cand], points[cand, 2], self._depth,
                                               self._points[cand, 2])
