@@ -72,27 +72,26 @@ def _quat(R: np.ndarray) -> list[float]:
     return Rotation.from_matrix(R).as_quat().tolist()  # x, y, z, w
 
 
+#: Per kind: the part's width and height (a lid's depth) ranges (m), and its thickness.
+_SIZES = {
+    "door": ((0.4, 0.7), (0.8, 1.6), 0.02),
+    "sliding pane": ((0.5, 0.9), (0.3, 0.5), 0.015),
+    "drawer": ((0.3, 0.6), (0.15, 0.3), 0.02),
+    "bottom-hinged door": ((0.4, 0.7), (0.3, 0.5), 0.02),
+    "lid": ((0.4, 0.7), (0.3, 0.5), 0.02),
+}
+
+
 def _scene(seed: int):
     """The scene drawn from ``seed``: the kind, the share of the image the part covers, its
     size and the height of its carcass."""
     rng = np.random.default_rng([seed, 31])
     kind = KINDS[seed % len(KINDS)]
     share = float(rng.uniform(0.03, 0.20))
-    if kind == "door":
-        w, h = rng.uniform(0.4, 0.7), rng.uniform(0.8, 1.6)
-        size = np.array([w, 0.02, h])
-    elif kind == "sliding pane":
-        w, h = rng.uniform(0.5, 0.9), rng.uniform(0.3, 0.5)
-        size = np.array([w, 0.015, h])
-    elif kind == "drawer":
-        w, h = rng.uniform(0.3, 0.6), rng.uniform(0.15, 0.3)
-        size = np.array([w, 0.02, h])
-    elif kind == "bottom-hinged door":
-        w, h = rng.uniform(0.4, 0.7), rng.uniform(0.3, 0.5)
-        size = np.array([w, 0.02, h])
-    else:  # lid
-        w, d = rng.uniform(0.4, 0.7), rng.uniform(0.3, 0.5)
-        size = np.array([w, d, 0.02])
+    (w_lo, w_hi), (h_lo, h_hi), thickness = _SIZES[kind]
+    w, h = rng.uniform(w_lo, w_hi), rng.uniform(h_lo, h_hi)
+    # A lid lies flat (its second extent is its depth); the other parts stand.
+    size = np.array([w, h, thickness]) if kind == "lid" else np.array([w, thickness, h])
     base_z = float(rng.uniform(0.3, 0.8))
     return rng, kind, share, size, base_z
 
@@ -122,13 +121,13 @@ def render(seed: int, out: Path, frames: int) -> str:
             _box(p, np.array([3.0, 3.0, 0.01]), np.array([0.0, 0.0, -0.01]), tex[0])
             _box(p, np.array([3.0, 0.01, 1.5]), np.array([0.0, 0.6, 1.5]), tex[1])
             _box(p, np.array([0.01, 3.0, 1.5]), np.array([-1.6, 0.0, 1.5]), tex[2])
-            cw, ch = size[0] / 2 + 0.05, (size[2] if kind != "lid" else 0.35) / 2 + 0.05
             if kind == "lid":
                 carcass_centre = np.array([0.0, 0.25, base_z / 2])
                 carcass = np.array([size[0] / 2, size[1] / 2, base_z / 2])
             else:
+                ch = size[2] / 2 + 0.05
                 carcass_centre = np.array([0.0, 0.3, base_z + ch])
-                carcass = np.array([cw + 0.03, 0.28, ch + 0.03])
+                carcass = np.array([size[0] / 2 + 0.08, 0.28, ch + 0.03])
             _box(p, carcass, carcass_centre, tex[3])
             # The part, at rest, and its joint (world frame: x right, y into the room, z up).
             if kind == "lid":
