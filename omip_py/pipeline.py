@@ -46,15 +46,24 @@ __all__ = ["FrameEstimate", "Result", "Tracker", "iter_estimates", "run"]
 LEVELS = ("features", "rigid_bodies", "joints")
 
 
+def _extend_runs(runs: list[list[int]], k: int) -> None:
+    """Add frame ``k`` (after every frame in ``runs``) to runs of consecutive frames [a, b]."""
+    if runs and k == runs[-1][1] + 1:
+        runs[-1][1] = k
+    else:
+        runs.append([k, k])
+
+
+def _format_runs(runs: list[list[int]]) -> str:
+    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
+
+
 def frame_runs(frames: list[int]) -> str:
     """Frame indices (sorted) as runs: ``"61-120, 130, 140-299"``."""
     runs: list[list[int]] = []
     for k in frames:
-        if runs and k == runs[-1][1] + 1:
-            runs[-1][1] = k
-        else:
-            runs.append([k, k])
-    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in runs)
+        _extend_runs(runs, k)
+    return _format_runs(runs)
 
 
 @dataclass(frozen=True)
@@ -197,9 +206,10 @@ class Tracker:
         self.last: FrameEstimate | None = None
         self.last_frame: Frame | None = None
         self.warnings: list[str] = []
-        self.camera_unmeasured: list[int] = []
-        """Frames whose camera pose was to be estimated and could not be (``BodySet``'s
-        ``camera_measured``)."""
+        self.camera_unmeasured: list[list[int]] = []
+        """Runs [first, last] of the frames whose camera pose was to be estimated and could not
+        be (``BodySet``'s ``camera_measured``): a run a loss, however long the stream."""
+        self._camera_unmeasured_frames = 0
 
     def update(
         self,
@@ -275,7 +285,8 @@ class Tracker:
             self.level_ms_total[k] += v
         self.frames_processed += 1
         if not bodies.camera_measured:
-            self.camera_unmeasured.append(frame.index)
+            _extend_runs(self.camera_unmeasured, frame.index)
+            self._camera_unmeasured_frames += 1
         self.last_frame = frame
         self.last = FrameEstimate(frame.index, frame.stamp, bodies.T_c0_ck, features, bodies,
                                   joints, ms)
@@ -283,14 +294,15 @@ class Tracker:
 
     def _camera_warning(self) -> list[str]:
         """The warning for the frames whose camera pose could not be measured, if any."""
-        frames = self.camera_unmeasured
-        if not frames:
+        runs = self.camera_unmeasured
+        if not runs:
             return []
         return [
-            f"the camera's pose could not be measured from the static scene at {len(frames)} of "
-            f"{self.frames_processed} frames ({frame_runs(frames)}): too few of its features "
+            f"the camera's pose could not be measured from the static scene at "
+            f"{self._camera_unmeasured_frames} of {self.frames_processed} frames "
+            f"({_format_runs(runs)}): too few of its features "
             "were in view, and its last motion was carried on, so the poses, axes and values "
-            f"after frame {frames[0]} may be off; give the recording's TF, or --static-camera "
+            f"after frame {runs[0][0]} may be off; give the recording's TF, or --static-camera "
             "for a camera that does not move, or keep more of the static scene in view"
         ]
 
