@@ -148,7 +148,9 @@ def _births_in_segment(
             attempt = consensus(cand, w)
             if attempt is None:
                 continue
-            moved = _moved(attempt[2].T, pts[w, attempt[1][attempt[2].inliers]], config)
+            inliers = attempt[1][attempt[2].inliers]
+            moved = _moved(attempt[2].T, pts[w, inliers], config) or _moved_before(
+                attempt[2].T, pts, present_all, w, inliers, config, rng)
             if found is None or moved:
                 found = (w, attempt, moved)
             if moved:
@@ -277,6 +279,31 @@ def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool
     shift = np.linalg.norm(se3.transform_points(T, c[None])[0] - c)
     angle = np.degrees(se3.rotation_angle(T))
     return bool(shift >= config.birth_min_translation_m or angle >= config.birth_min_rotation_deg)
+
+
+def _moved_before(
+    T: np.ndarray,
+    pts: np.ndarray,
+    present: np.ndarray,
+    w0: int,
+    inliers: np.ndarray,
+    config: RigidBodiesConfig,
+    rng: np.random.Generator,
+) -> bool:
+    """Whether a consensus that did not move enough over its window (motion ``T`` from ``w0``
+    to the last frame) did so counting the motion before it: its pose carried back over the
+    earlier frames in which enough of its features were tracked (``_earlier_poses``). A part
+    whose features turn away as it moves (a lid lifted towards vertical) is followed by
+    features detected on it during the motion; the window in which most of them are tracked is
+    short and holds only a part of the motion, while the older ones saw the rest."""
+    if w0 == 0:
+        return False
+    p0 = pts[w0, inliers]
+    earlier = _earlier_poses(p0, pts[:w0, inliers], present[:w0, inliers], config, rng)
+    if len(earlier) == 0:
+        return False
+    T_first = earlier[0]
+    return _moved(T @ se3.inverse(T_first), se3.transform_points(T_first, p0), config)
 
 
 def _trajectory(

@@ -108,3 +108,35 @@ def test_a_part_whose_features_came_and_went_founds_its_body_over_the_window_tha
                          np.random.default_rng(0))
     assert len(births) == 1
     assert len(births[0].ids) == 17
+
+
+def test_the_motion_before_the_window_counts_when_its_older_features_carry_it_back():
+    """A lid's face turning away: 20 of its 30 features were detected 9 frames ago, once their
+    predecessors had turned out of view, and have moved 27 mm since, under the 3 cm a birth
+    needs; the 10 older ones (too few to found a body) saw the motion from frame 0. The
+    window's consensus carried back over them has moved 87 mm: the part is born, with its
+    whole motion."""
+    rng = np.random.default_rng(11)
+    n_old, n_young, young_from, frames, step = 10, 20, 20, 30, 0.003
+    n = n_old + n_young
+    front = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
+                             np.full(n, 1.2)])
+    ids = np.arange(n, dtype=np.int64)
+    history = FeatureHistory(frames)
+    cov = np.tile(np.eye(3) * 0.002**2, (n, 1, 1))
+    for k in range(frames):
+        alive = (ids < n_old) | (k >= young_from)
+        pts = front + AXIS * step * k + rng.normal(0, 0.001, front.shape)
+        history.add(k, ids[alive], pts[alive], cov[alive])
+    stamps = {k: k / 30.0 for k in range(frames)}
+    segmentation = Segmentation(ids, np.zeros(n, np.int64), 1)
+
+    births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
+                         np.random.default_rng(0))
+    assert len(births) == 1
+    birth = births[0]
+    assert len(birth.ids) >= 25
+    assert birth.first_frame == 0
+    centre = front.mean(axis=0)
+    travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
+    assert abs(np.linalg.norm(travel) - step * (frames - 1)) < 0.005
