@@ -77,6 +77,8 @@ def _check_config(config: FeaturesConfig) -> None:
         problems.append("max_jump_m and fb_max_error_px must be > 0")
     if not 0 < config.quality_level < 1:
         problems.append("quality_level must be in (0, 1)")
+    if not 0 <= config.min_eigen_ratio <= 1:
+        problems.append("min_eigen_ratio must be in [0, 1]")
     if config.depth_min_m >= config.depth_max_m:
         problems.append("depth_min_m must be below depth_max_m")
     if config.grid_columns < 1 or config.grid_rows < 1:
@@ -557,7 +559,7 @@ class FeatureTracker:
             det_mask = cv2.bitwise_and(det_mask, cv2.bitwise_not(taken))
         corners, _ = corner_candidates(
             grey, mask, det_mask, grid, c.quality_level, *self._corner_floors(grey),
-            c.min_distance_px, c.block_size, c.lk_window_px,
+            c.min_distance_px, c.block_size, c.lk_window_px, c.min_eigen_ratio,
         )
         if corners.shape[0] == 0:
             return empty

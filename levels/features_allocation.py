@@ -22,7 +22,7 @@ import numpy as np
 
 from omip_py.compiled import compiled
 from omip_py.levels.features_depth import pixel_indices
-from omip_py.levels.features_gftt import good_features, window_min_eigen
+from omip_py.levels.features_gftt import good_features, window_eigenvalues, window_min_eigen
 
 __all__ = [
     "Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen",
@@ -193,6 +193,7 @@ def corner_candidates(
     min_distance_px: float,
     block_size: int,
     window_px: int = 0,
+    min_eigen_ratio: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Shi-Tomasi corners whose strength passes their cell's threshold and whose tracking window
     is textured above the image noise.
@@ -203,7 +204,9 @@ def corner_candidates(
     first). Whether a corner can be tracked is a property of the tracker's window as much as of
     the detector's small block: a blurred or faint texture has weak corners at ``block_size`` but
     a well-conditioned window (Shi and Tomasi's criterion). With ``window_px`` a corner is kept
-    when it reaches ``strong_eigen`` at ``block_size`` or ``min_window_eigen`` over the window.
+    when it reaches ``strong_eigen`` at ``block_size`` or ``min_window_eigen`` over the window;
+    and, with ``min_eigen_ratio``, when its window's smaller eigenvalue is at least that fraction
+    of the larger (an edge, textured across and barely along, is no corner).
 
     Args:
         grey: (H, W) uint8 image.
@@ -217,6 +220,7 @@ def corner_candidates(
         min_distance_px: least distance between two candidates.
         block_size: structure-tensor window (pixels) of the detector.
         window_px: the tracker's window (pixels); 0: no noise test beyond ``min_eigen``.
+        min_eigen_ratio: least ratio of the window's eigenvalues (with ``window_px``).
 
     Returns:
         pixels (K, 2) float32 and relative strengths (K,) float32 (a corner's strength over the
@@ -248,10 +252,18 @@ def corner_candidates(
         # Textured above the noise at the detector's scale (fine texture) or over the tracker's
         # window (blurred or faint texture, whose small-block corners are weak); the window's
         # structure tensor is computed only at the corners that need it.
-        weak = np.flatnonzero(keep & (strength < strong_eigen))
-        if weak.size:
-            win = window_min_eigen(grey, window_px, rows[weak], cols[weak])
-            keep[weak] &= win >= min_window_eigen
+        if min_eigen_ratio > 0:
+            # Along an edge the track is held only by fine structure that need not move with
+            # the surface (texels, aliasing): it slides along the edge.
+            kept = np.flatnonzero(keep)
+            low, high = window_eigenvalues(grey, window_px, rows[kept], cols[kept])
+            keep[kept] = (low >= min_eigen_ratio * high) & (
+                (strength[kept] >= strong_eigen) | (low >= min_window_eigen))
+        else:
+            weak = np.flatnonzero(keep & (strength < strong_eigen))
+            if weak.size:
+                win = window_min_eigen(grey, window_px, rows[weak], cols[weak])
+                keep[weak] &= win >= min_window_eigen
     pixels, rows, cols = pixels[keep], rows[keep], cols[keep]
     # Ranked by strength relative to the strongest corner within a cell's size around each: a
     # weakly textured surface sharing a cell with a busy one still offers its best corners first.

@@ -11,10 +11,12 @@ greedy minimum distance on a grid of cells ``round(min_distance)`` wide, each co
 against the accepted ones in its own and the eight neighbouring cells.
 
 ``window_min_eigen`` gives ``cv2.cornerMinEigenVal``'s value at a few pixels without the
-whole-image box filter: OpenCV's own Sobel derivatives (scaled as it scales them), the
-structure tensor summed over the block in double precision (OpenCV's box filter sums in double:
-the same sums, whatever their order, for these float32 products), mirrored at the image border
-(``BORDER_REFLECT_101``), and its smaller eigenvalue in float32 as OpenCV computes it.
+whole-image box filter (``window_eigenvalues`` both eigenvalues, as
+``cv2.cornerEigenValsAndVecs`` gives them up to rounding): OpenCV's own Sobel derivatives
+(scaled as it scales them), the structure tensor summed over the block in double precision
+(OpenCV's box filter sums in double: the same sums, whatever their order, for these float32
+products), mirrored at the image border (``BORDER_REFLECT_101``), and its smaller eigenvalue in
+float32 as OpenCV computes it.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from omip_py.compiled import compiled
 
-__all__ = ["good_features", "warm_up", "window_min_eigen"]
+__all__ = ["good_features", "warm_up", "window_eigenvalues", "window_min_eigen"]
 
 
 @compiled()
@@ -146,11 +148,22 @@ def window_min_eigen(
     Returns:
         (K,) float32 minimum eigenvalues.
     """
+    return window_eigenvalues(grey, block_size, rows, cols)[0]
+
+
+def window_eigenvalues(
+    grey: np.ndarray, block_size: int, rows: np.ndarray, cols: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both eigenvalues of the structure tensor of ``cv2.cornerMinEigenVal(grey, block_size,
+    ksize=3)`` at the pixels (rows, cols) (K,): (smaller, larger), float32."""
     scale = 1.0 / (4.0 * block_size * 255.0)
     dx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=scale)
     dy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=scale)
-    return _min_eigen_at(dx, dy, int(block_size), np.asarray(rows, np.int64),
-                         np.asarray(cols, np.int64))
+    rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+    low = np.empty(rows.size, np.float32)
+    high = np.empty(rows.size, np.float32)
+    _eigen_at(dx, dy, int(block_size), rows, cols, low, high)
+    return low, high
 
 
 @compiled()
@@ -164,11 +177,11 @@ def _mirror(i: int, n: int) -> int:
 
 
 @compiled()
-def _min_eigen_at(
-    dx: np.ndarray, dy: np.ndarray, block: int, rows: np.ndarray, cols: np.ndarray
-) -> np.ndarray:
+def _eigen_at(
+    dx: np.ndarray, dy: np.ndarray, block: int, rows: np.ndarray, cols: np.ndarray,
+    low: np.ndarray, high: np.ndarray,
+) -> None:
     h, w = dx.shape
-    out = np.empty(rows.size, np.float32)
     half = np.float32(0.5)
     first = block // 2
     for k in range(rows.size):
@@ -193,8 +206,9 @@ def _min_eigen_at(
                     sc += np.float64(gy * gy)
         a, b, c = np.float32(sa) * half, np.float32(sb), np.float32(sc) * half
         t = a - c
-        out[k] = (a + c) - np.sqrt(t * t + b * b)
-    return out
+        root = np.sqrt(t * t + b * b)
+        low[k] = (a + c) - root
+        high[k] = (a + c) + root
 
 
 def warm_up() -> None:

@@ -102,6 +102,15 @@ class FeaturesConfig:
     min_corner_eigen: float = 1e-5
     """Absolute floor of a corner's strength (OpenCV's normalised minimum eigenvalue of the
     structure tensor, ``cv2.cornerMinEigenVal``) for images without noise."""
+    min_eigen_ratio: float = 0.1
+    """A corner is kept only where the smaller eigenvalue of the structure tensor over the
+    tracker's window (``lk_window_px``) is at least this fraction of the larger. A point on an
+    edge -- a block's border, a groove, a stripe -- is textured across the edge and barely along
+    it: along it the track follows whatever fine structure holds it (texels, aliasing), which
+    need not move with the surface. Measured on a drawer drawn by another renderer, 0.8 m away:
+    corners of ratio 0.05 on the border between two texture blocks slid 2.5 px a frame along it,
+    against the drawer's motion, and its body was born with 27 mm of false travel in 8 frames
+    (its axis then 6 degrees off for good). 0 keeps every corner."""
     min_distance_px: float = 8.0
     """Minimum pixel distance between features, new ones and existing ones alike."""
     block_size: int = 5

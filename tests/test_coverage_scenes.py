@@ -107,13 +107,14 @@ def test_a_door_dropping_open_keeps_one_body_through_the_motion():
 
 
 def test_a_door_dropping_past_edge_on_keeps_its_body_and_its_joint():
-    # Dropping 100 degrees, the door's front turns edge-on near 70 and its features are all lost;
+    # Dropping 100 degrees, the door's front turns edge-on near 70 and its features are lost;
     # its inner face comes into view after. The body is coasted along its joint meanwhile and
     # the features of the inner face give it back: one body, alive at the end, on the door.
     frames = 120
     renderer = Renderer(_oven(100.0, 0.15, 0.75), SynthOptions(frames=frames, seed=4))
     truth = renderer.truth()
     tracker = Tracker()
+    keep = tracker.config.rigid_bodies.keep_features
     bodies_seen: set[int] = set()
     hidden = 0
     last = None
@@ -122,9 +123,10 @@ def test_a_door_dropping_past_edge_on_keeps_its_body_and_its_joint():
         last = tracker.step(frame)
         fs = last.features
         cols, rows = np.rint(fs.pixels).astype(int).T
-        hidden += int(not (labels.labels[rows, cols] == 1).any())
+        # frames in which the door shows too few features for its body to be measured
+        hidden += int((labels.labels[rows, cols] == 1).sum() < keep)
         bodies_seen |= {b.id for b in last.bodies.bodies if not b.static}
-    assert hidden >= 3, "the door must lose all its features for a while"
+    assert hidden >= 3, "the door must lose its features for a while"
     assert len(bodies_seen) == 1
     (door,) = [b for b in last.bodies.bodies if not b.static]
     assert door.observed

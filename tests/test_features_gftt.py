@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from omip_py.levels.features_gftt import good_features, window_min_eigen
+from omip_py.levels.features_gftt import good_features, window_eigenvalues, window_min_eigen
 
 
 def _image(seed: int, flat: bool) -> np.ndarray:
@@ -54,3 +54,17 @@ def test_window_eigenvalues_at_pixels_are_opencvs(block, flat):
     cols = np.r_[0, w - 1, 0, w - 1, w - 2, block, rng.integers(0, w, 300)]
     expected = cv2.cornerMinEigenVal(grey, block, ksize=3)[rows, cols]
     np.testing.assert_array_equal(window_min_eigen(grey, block, rows, cols), expected)
+
+
+@pytest.mark.parametrize("block", [15, 5])
+def test_both_window_eigenvalues_at_pixels_are_opencvs(block):
+    grey = _image(4, True)
+    rng = np.random.default_rng(block)
+    h, w = grey.shape
+    rows, cols = rng.integers(0, h, 300), rng.integers(0, w, 300)
+    ev = cv2.cornerEigenValsAndVecs(grey, block, ksize=3)[rows, cols]
+    expected_low, expected_high = np.sort(ev[:, :2], axis=1).T
+    low, high = window_eigenvalues(grey, block, rows, cols)
+    scale = float(expected_high.max())
+    np.testing.assert_allclose(low, expected_low, rtol=1e-4, atol=1e-6 * scale)
+    np.testing.assert_allclose(high, expected_high, rtol=1e-4, atol=1e-6 * scale)
