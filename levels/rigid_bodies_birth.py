@@ -149,10 +149,12 @@ def _births_in_segment(
             if attempt is None:
                 continue
             inliers = attempt[1][attempt[2].inliers]
-            moved = _moved(attempt[2].T, pts[w, inliers], config) or _moved_before(
+            moved = _moved(attempt[2].T, pts[w, inliers], config)
+            before = not moved and _moved_before(
                 attempt[2].T, pts, present_all, w, inliers, config, rng)
+            moved = moved or before
             if found is None or moved:
-                found = (w, attempt, moved)
+                found = (w, attempt, moved, before)
             if moved:
                 break
         if found is None:
@@ -168,7 +170,7 @@ def _births_in_segment(
             remaining[still_ids] = False
             continue
         fits += 1
-        w0, (still_ids, idx, fit), moved = found
+        w0, (still_ids, idx, fit), moved, before = found
         remaining[still_ids] = False
         p0, p1 = pts[w0, idx], pts[-1, idx]
         inl = idx[fit.inliers]
@@ -183,8 +185,12 @@ def _births_in_segment(
         # not found a moving body (it may join it later, when its own track shows the motion);
         # the motion is refitted without such points until none is left.
         # (A body coming back where it was lost need not have moved that far: not applied.)
+        # A consensus that moved enough only counting the motion before its window may have
+        # moved less than the inlier distance within it: its points are then weighed against
+        # their noise alone.
         if moved:
-            inl = _without_still_points(fit, idx, p0, p1, covs, w0, config)
+            floor = 0.0 if before else config.ransac_threshold_m
+            inl = _without_still_points(fit, idx, p0, p1, covs, w0, config, floor)
             if len(inl) < config.min_features:
                 continue
         # A neighbouring part may move alike for a few frames: the connected group founds the
@@ -243,15 +249,18 @@ def _without_still_points(
     covs: np.ndarray,
     w0: int,
     config: RigidBodiesConfig,
+    floor: float,
 ) -> np.ndarray:
-    """The moving inliers (indices into the segment) of a moving consensus (see the caller)."""
+    """The moving inliers (indices into the segment) of a moving consensus (see the caller):
+    those that moved at least ``floor`` and twice their noise, and that the motion explains
+    better than staying put."""
     q0, q1, T = p0[fit.inliers], p1[fit.inliers], fit.T
     shift = np.linalg.norm(q1 - q0, axis=1)
     j = idx[fit.inliers]
     noise = np.sqrt(
         np.trace(covs[w0, j], axis1=1, axis2=2) + np.trace(covs[-1, j], axis1=1, axis2=2)
     )
-    moving = shift >= np.maximum(config.ransac_threshold_m, 2.0 * noise)
+    moving = shift >= np.maximum(floor, 2.0 * noise)
     for _ in range(3):
         if moving.sum() < 3:
             break

@@ -140,3 +140,33 @@ def test_the_motion_before_the_window_counts_when_its_older_features_carry_it_ba
     centre = front.mean(axis=0)
     travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
     assert abs(np.linalg.norm(travel) - step * (frames - 1)) < 0.005
+
+
+def test_a_slow_part_whose_window_holds_less_than_a_centimetre_is_born_from_the_motion_before():
+    """As above, slower: 1.2 mm a frame, so that the window of the 20 young features (frames
+    22-29) holds 8 mm, under the centimetre a founding point must otherwise have moved, while the
+    consensus carried back over the 10 older features has moved 35 mm. Its points are weighed
+    against their noise (1 mm): the part is born, and its trajectory is the part's motion."""
+    rng = np.random.default_rng(12)
+    n_old, n_young, young_from, frames, step = 10, 20, 22, 30, 0.0012
+    n = n_old + n_young
+    front = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
+                             np.full(n, 1.0)])
+    ids = np.arange(n, dtype=np.int64)
+    history = FeatureHistory(frames)
+    cov = np.tile(np.eye(3) * 0.001**2, (n, 1, 1))
+    for k in range(frames):
+        alive = (ids < n_old) | (k >= young_from)
+        pts = front + AXIS * step * k + rng.normal(0, 0.0005, front.shape)
+        history.add(k, ids[alive], pts[alive], cov[alive])
+    stamps = {k: k / 30.0 for k in range(frames)}
+    segmentation = Segmentation(ids, np.zeros(n, np.int64), 1)
+
+    births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
+                         np.random.default_rng(0))
+    assert len(births) == 1
+    birth = births[0]
+    assert len(birth.ids) >= RigidBodiesConfig().min_features
+    centre = front.mean(axis=0)
+    travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
+    assert abs(np.linalg.norm(travel) - step * (frames - 1 - birth.first_frame)) < 0.003
