@@ -146,7 +146,10 @@ def correct_body(
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
     freed = m.keep(m.misses <= c.max_feature_misses)
-    body.low_frames = 0 if len(m) >= body.keep_minimum(c) else body.low_frames + 1
+    # A body with a known joint is kept while any of its features is in view: a door at rest
+    # after turning away shows a few, and without them it would leave the model.
+    low = len(m) == 0 if body.articulated else len(m) < body.keep_minimum(c)
+    body.low_frames = body.low_frames + 1 if low else 0
     return freed
 
 

@@ -269,8 +269,9 @@ class RigidBodiesConfig:
     """A body whose joint the joint level knows (a prismatic or revolute child of the static body)
     is measured while at least this many of its features are in view (others need
     ``min_features``): a part whose face turns away (a door dropping open, a lid lifted past
-    vertical) loses most of its features before new ones on its other faces join it. Below it the
-    body is coasted (see ``retire_after_frames``, ``coast_frames``)."""
+    vertical) loses most of its features before new ones on its other faces join it. Such a body
+    is retired only once none of its features is in view (``coast_frames``); any other body
+    below its minimum, after ``retire_after_frames``."""
     ransac_error_m: float = 0.02
     """Mean corrected feature error above which the RANSAC fallback re-estimates the motion."""
     seed: int = 0
@@ -311,14 +312,15 @@ class RigidBodiesConfig:
     reset_twist_std_rot: float = 1.0
     """Angular-velocity std (rad/s) of a body's twist covariance after birth or a RANSAC reset."""
     retire_after_frames: int = 10
-    """A body below its minimum of features in view (``keep_features`` or ``min_features``) for
-    this many consecutive frames is retired, its features freed; it may come back where it was
-    last seen (a segment on its surface)."""
+    """A body of unknown joint below ``min_features`` in view for this many consecutive frames is
+    retired, its features freed (a body with a known joint: ``coast_frames``); it may come back
+    where it was last seen (a segment on its surface)."""
     coast_frames: int = 30
-    """A body below ``keep_features`` whose joint the joint level knows is coasted along that
-    joint for up to this many frames before it is retired: a part hidden
+    """A body whose joint the joint level knows and of which no feature is in view is coasted
+    along that joint for up to this many frames before it is retired: a part hidden
     while it moves -- edge-on, behind a hand -- keeps its body, and the features that come into
-    view on it join it where the joint has carried it."""
+    view on it join it where the joint has carried it. While any of its features is in view it is
+    kept (a door at rest after turning away shows a few)."""
     max_feature_misses: int = 2
     """A feature outside its body's gate for more than this many consecutive frames is freed."""
     body_coordinate_memory: int = 5

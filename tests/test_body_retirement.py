@@ -1,0 +1,65 @@
+"""A body whose joint level 3 knows stays in the model while any of its features is in view: a
+door at rest after turning away shows only a few, and a grasp planner still wants its joint."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from omip_py.config import RigidBodiesConfig
+from omip_py.estimator import BodyPrediction
+from omip_py.levels.rigid_bodies_membership import Members
+from omip_py.levels.rigid_bodies_tracking import Body, correct_body, reset_covariance
+from omip_py.models import se3
+from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+
+# a door turned 1.2 rad about a vertical hinge at x = 0, z = 1.5, now at rest
+HINGE = np.array([0.0, 1.0, 0.0, -1.5, 0.0, 0.0])  # [omega; v], v = -omega x point
+POSE = se3.exp(HINGE * 1.2)
+
+
+def _door(n_in_view: int, rng: np.random.Generator) -> tuple[Body, np.ndarray]:
+    config = RigidBodiesConfig()
+    points_b = np.column_stack([rng.uniform(0.05, 0.5, n_in_view),
+                                rng.uniform(-0.3, 0.3, n_in_view), np.full(n_in_view, 1.5)])
+    centre = points_b.mean(axis=0) if n_in_view else np.array([0.3, 0.0, 1.5])
+    body = Body(1, 0, BodyEstimate(POSE.copy(), np.zeros(6), reset_covariance(centre, config)),
+                Members(), {})
+    body.add_members(np.arange(n_in_view, dtype=np.int64), points_b)
+    return body, points_b
+
+
+def _run(n_in_view: int, frames: int) -> Body:
+    config = RigidBodiesConfig()
+    rng = np.random.default_rng(3)
+    body, points_b = _door(n_in_view, rng)
+    prediction = BodyPrediction(0.0, {1: POSE}, {1: np.eye(6) * 1e-6}, {1: HINGE})
+    noise = MotionNoise()
+    for k in range(1, frames + 1):
+        z = se3.transform_points(POSE, points_b) + rng.normal(0.0, 0.002, points_b.shape)
+        C = np.tile(np.eye(3) * 0.002**2, (len(z), 1, 1))
+        correct_body(body, k, np.arange(len(z)), z, C, prediction, 1 / 30.0, noise,
+                     np.random.default_rng(k), config)
+        # the retirement rule of the rigid-body level
+        if body.low_frames >= (config.coast_frames if body.articulated else
+                               config.retire_after_frames):
+            break
+    return body
+
+
+def test_a_door_with_a_known_joint_and_three_features_in_view_is_kept():
+    config = RigidBodiesConfig()
+    frames = 3 * config.coast_frames
+    body = _run(3, frames)  # fewer than keep_features
+    assert body.articulated
+    assert body.low_frames == 0
+    assert len(body.members) == 3
+    # the door is still where it is
+    centre = body.members.points_b.mean(axis=0)
+    where = se3.transform_points(body.est.pose, centre[None])[0]
+    assert np.linalg.norm(where - se3.transform_points(POSE, centre[None])[0]) < 0.01
+
+
+def test_a_door_with_a_known_joint_and_no_feature_in_view_is_retired_after_coasting():
+    config = RigidBodiesConfig()
+    body = _run(0, 3 * config.coast_frames)
+    assert body.low_frames == config.coast_frames
