@@ -22,7 +22,7 @@ import numpy as np
 
 from omip_py.compiled import compiled
 from omip_py.levels.features_depth import pixel_indices
-from omip_py.levels.features_gftt import good_features, window_eigenvalues, window_min_eigen
+from omip_py.levels.features_gftt import good_features, window_eigenvalues
 
 __all__ = [
     "Grid", "corner_candidates", "cell_of", "allocate", "image_noise_sigma", "noise_eigen",
@@ -252,18 +252,14 @@ def corner_candidates(
         # Textured above the noise at the detector's scale (fine texture) or over the tracker's
         # window (blurred or faint texture, whose small-block corners are weak); the window's
         # structure tensor is computed only at the corners that need it.
-        if min_eigen_ratio > 0:
-            # Along an edge the track is held only by fine structure that need not move with
-            # the surface (texels, aliasing): it slides along the edge.
-            kept = np.flatnonzero(keep)
-            low, high = window_eigenvalues(grey, window_px, rows[kept], cols[kept])
-            keep[kept] = (low >= min_eigen_ratio * high) & (
-                (strength[kept] >= strong_eigen) | (low >= min_window_eigen))
-        else:
-            weak = np.flatnonzero(keep & (strength < strong_eigen))
-            if weak.size:
-                win = window_min_eigen(grey, window_px, rows[weak], cols[weak])
-                keep[weak] &= win >= min_window_eigen
+        # Along an edge the track is held only by fine structure that need not move with the
+        # surface (texels, aliasing): it slides along the edge. With the ratio test every
+        # corner's window is needed, else only the weak ones'.
+        check = np.flatnonzero(keep if min_eigen_ratio > 0 else keep & (strength < strong_eigen))
+        if check.size:
+            low, high = window_eigenvalues(grey, window_px, rows[check], cols[check])
+            keep[check] = (strength[check] >= strong_eigen) | (low >= min_window_eigen)
+            keep[check] &= low >= min_eigen_ratio * high
     pixels, rows, cols = pixels[keep], rows[keep], cols[keep]
     # Ranked by strength relative to the strongest corner within a cell's size around each: a
     # weakly textured surface sharing a cell with a busy one still offers its best corners first.

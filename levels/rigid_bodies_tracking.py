@@ -148,7 +148,7 @@ def correct_body(
     freed = m.keep(m.misses <= c.max_feature_misses)
     # A body with a known joint is kept while any of its features is in view: a door at rest
     # after turning away shows a few, and without them it would leave the model.
-    low = len(m) == 0 if body.articulated else len(m) < body.keep_minimum(c)
+    low = len(m) == 0 if body.articulated else len(m) < c.min_features
     body.low_frames = body.low_frames + 1 if low else 0
     return freed
 

@@ -13,30 +13,41 @@ from omip_py.levels.segmentation.base import Segmentation
 AXIS = np.array([0.2, -0.1, -0.97]) / np.linalg.norm([0.2, -0.1, -0.97])
 
 
-def _drawer_tracks(n_old: int, n_young: int, young_from: int, frames: int = 30):
-    """A drawer front at 1.2 m pulled 2 mm a frame along AXIS for ``frames`` frames: ``n_old``
-    features tracked throughout, ``n_young`` detected at frame ``young_from``; 1 mm noise."""
-    rng = np.random.default_rng(5)
+def _drawer_tracks(n_old: int, n_young: int, young_from: int, frames: int = 30, *,
+                   step: float = 0.002, z: float = 1.2, noise: float = 0.001,
+                   cov_std: float = 0.002, seed: int = 5):
+    """A drawer front at ``z`` m pulled ``step`` m a frame along AXIS for ``frames`` frames:
+    ``n_old`` features tracked throughout, ``n_young`` detected at frame ``young_from``; noise of
+    ``noise`` m, reported as ``cov_std``. Returns ids, history, stamps, segmentation and the
+    front's points at rest."""
+    rng = np.random.default_rng(seed)
     front = np.column_stack([rng.uniform(-0.2, 0.2, n_old + n_young),
                              rng.uniform(-0.1, 0.1, n_old + n_young),
-                             np.full(n_old + n_young, 1.2)])
+                             np.full(n_old + n_young, z)])
     ids = np.arange(n_old + n_young, dtype=np.int64)
     history = FeatureHistory(frames)
-    cov = np.tile(np.eye(3) * 0.002**2, (len(ids), 1, 1))
+    cov = np.tile(np.eye(3) * cov_std**2, (len(ids), 1, 1))
     for k in range(frames):
         alive = ids < n_old if k < young_from else np.ones(len(ids), bool)
-        pts = front + AXIS * 0.002 * k + rng.normal(0, 0.001, front.shape)
+        pts = front + AXIS * step * k + rng.normal(0, noise, front.shape)
         history.add(k, ids[alive], pts[alive], cov[alive])
     stamps = {k: k / 30.0 for k in range(frames)}
     segmentation = Segmentation(ids, np.zeros(len(ids), np.int64), 1)
-    return ids, history, stamps, segmentation
+    return ids, history, stamps, segmentation, front
+
+
+def _travel(birth, front: np.ndarray) -> float:
+    """How far a newborn's last pose carried the front's centre."""
+    centre = front.mean(axis=0)
+    moved = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
+    return float(np.linalg.norm(moved))
 
 
 def test_the_older_features_found_the_body_when_the_young_ones_have_moved_too_little():
     # 58 mm over the old features' 29 frames, 8 mm over the young ones' last 4: only the older
     # features' window shows the 3 cm a birth needs.
     config = RigidBodiesConfig()
-    ids, history, stamps, segmentation = _drawer_tracks(40, 160, young_from=26)
+    ids, history, stamps, segmentation, _ = _drawer_tracks(40, 160, young_from=26)
     births = find_births(segmentation, ids, history, stamps, config, np.random.default_rng(0))
     assert len(births) == 1
     birth = births[0]
@@ -49,7 +60,7 @@ def test_the_older_features_found_the_body_when_the_young_ones_have_moved_too_li
 def test_too_few_older_features_found_nothing():
     # 10 old features (fewer than a body's minimum) and the young ones' short window: no body.
     config = RigidBodiesConfig()
-    ids, history, stamps, segmentation = _drawer_tracks(10, 160, young_from=26)
+    ids, history, stamps, segmentation, _ = _drawer_tracks(10, 160, young_from=26)
     assert find_births(segmentation, ids, history, stamps, config, np.random.default_rng(0)) == []
 
 
@@ -116,20 +127,9 @@ def test_the_motion_before_the_window_counts_when_its_older_features_carry_it_ba
     needs; the 10 older ones (too few to found a body) saw the motion from frame 0. The
     window's consensus carried back over them has moved 87 mm: the part is born, with its
     whole motion."""
-    rng = np.random.default_rng(11)
-    n_old, n_young, young_from, frames, step = 10, 20, 20, 30, 0.003
-    n = n_old + n_young
-    front = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
-                             np.full(n, 1.2)])
-    ids = np.arange(n, dtype=np.int64)
-    history = FeatureHistory(frames)
-    cov = np.tile(np.eye(3) * 0.002**2, (n, 1, 1))
-    for k in range(frames):
-        alive = (ids < n_old) | (k >= young_from)
-        pts = front + AXIS * step * k + rng.normal(0, 0.001, front.shape)
-        history.add(k, ids[alive], pts[alive], cov[alive])
-    stamps = {k: k / 30.0 for k in range(frames)}
-    segmentation = Segmentation(ids, np.zeros(n, np.int64), 1)
+    n_old, young_from, frames, step = 10, 20, 30, 0.003
+    ids, history, stamps, segmentation, front = _drawer_tracks(
+        n_old, 20, young_from, frames, step=step, seed=11)
 
     births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
                          np.random.default_rng(0))
@@ -137,9 +137,7 @@ def test_the_motion_before_the_window_counts_when_its_older_features_carry_it_ba
     birth = births[0]
     assert len(birth.ids) >= 25
     assert birth.first_frame == 0
-    centre = front.mean(axis=0)
-    travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
-    assert abs(np.linalg.norm(travel) - step * (frames - 1)) < 0.005
+    assert abs(_travel(birth, front) - step * (frames - 1)) < 0.005
 
 
 def test_a_slow_part_whose_window_holds_less_than_a_centimetre_is_born_from_the_motion_before():
@@ -147,26 +145,13 @@ def test_a_slow_part_whose_window_holds_less_than_a_centimetre_is_born_from_the_
     22-29) holds 8 mm, under the centimetre a founding point must otherwise have moved, while the
     consensus carried back over the 10 older features has moved 35 mm. Its points are weighed
     against their noise (1 mm): the part is born, and its trajectory is the part's motion."""
-    rng = np.random.default_rng(12)
-    n_old, n_young, young_from, frames, step = 10, 20, 22, 30, 0.0012
-    n = n_old + n_young
-    front = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.1, 0.1, n),
-                             np.full(n, 1.0)])
-    ids = np.arange(n, dtype=np.int64)
-    history = FeatureHistory(frames)
-    cov = np.tile(np.eye(3) * 0.001**2, (n, 1, 1))
-    for k in range(frames):
-        alive = (ids < n_old) | (k >= young_from)
-        pts = front + AXIS * step * k + rng.normal(0, 0.0005, front.shape)
-        history.add(k, ids[alive], pts[alive], cov[alive])
-    stamps = {k: k / 30.0 for k in range(frames)}
-    segmentation = Segmentation(ids, np.zeros(n, np.int64), 1)
+    n_old, young_from, frames, step = 10, 22, 30, 0.0012
+    ids, history, stamps, segmentation, front = _drawer_tracks(
+        n_old, 20, young_from, frames, step=step, z=1.0, noise=0.0005, cov_std=0.001, seed=12)
 
     births = find_births(segmentation, ids, history, stamps, RigidBodiesConfig(),
                          np.random.default_rng(0))
     assert len(births) == 1
     birth = births[0]
     assert len(birth.ids) >= RigidBodiesConfig().min_features
-    centre = front.mean(axis=0)
-    travel = birth.poses[-1][:3, :3] @ centre + birth.poses[-1][:3, 3] - centre
-    assert abs(np.linalg.norm(travel) - step * (frames - 1 - birth.first_frame)) < 0.003
+    assert abs(_travel(birth, front) - step * (frames - 1 - birth.first_frame)) < 0.003

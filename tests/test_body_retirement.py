@@ -39,10 +39,6 @@ def _run(n_in_view: int, frames: int) -> Body:
         C = np.tile(np.eye(3) * 0.002**2, (len(z), 1, 1))
         correct_body(body, k, np.arange(len(z)), z, C, prediction, 1 / 30.0, noise,
                      np.random.default_rng(k), config)
-        # the retirement rule of the rigid-body level
-        if body.low_frames >= (config.coast_frames if body.articulated else
-                               config.retire_after_frames):
-            break
     return body
 
 
@@ -60,6 +56,7 @@ def test_a_door_with_a_known_joint_and_three_features_in_view_is_kept():
 
 
 def test_a_door_with_a_known_joint_and_no_feature_in_view_is_retired_after_coasting():
+    # the level retires a body with a known joint once ``low_frames`` reaches ``coast_frames``
     config = RigidBodiesConfig()
-    body = _run(0, 3 * config.coast_frames)
-    assert body.low_frames == config.coast_frames
+    assert _run(0, config.coast_frames - 1).low_frames < config.coast_frames
+    assert _run(0, config.coast_frames).low_frames >= config.coast_frames
