@@ -14,7 +14,7 @@ from omip_py.config import RigidBodiesConfig
 from omip_py.levels.rigid_bodies_tracks import FeatureHistory
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
-from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid
+from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid, rotation_std_deg
 from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["Birth", "find_births", "largest_group", "link_distance"]
@@ -200,7 +200,7 @@ def _births_in_segment(
         if group.sum() >= config.min_features:
             remaining[inl[~group]] = True
             inl = inl[group]
-        if _rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
+        if rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
             continue
         birth = _trajectory(
             ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config, rng,
@@ -270,17 +270,6 @@ def _without_still_points(
             break
         moving &= ~still
     return j[moving]
-
-
-def _rotation_std_deg(points: np.ndarray, covs: np.ndarray) -> float:
-    """The 1-sigma error (deg) of a rotation fitted to points (K, 3) with covariances (K, 3, 3),
-    about their principal axis (the worst determined): the points' noise over the root sum of
-    squares of their distances from that axis."""
-    if len(points) < 3:
-        return float("inf")
-    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
-    noise = float(np.sqrt(np.mean(np.trace(covs, axis1=1, axis2=2)) / 3.0))
-    return float(np.degrees(noise / max(float(np.hypot(sv[1], sv[2])), 1e-9)))
 
 
 def _moved(T: np.ndarray, points: np.ndarray, config: RigidBodiesConfig) -> bool:

@@ -12,7 +12,7 @@ from omip_py.estimator import BodyPrediction
 from omip_py.levels.rigid_bodies_membership import Members
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
-from omip_py.models.rigid_fit import ransac_rigid
+from omip_py.models.rigid_fit import ransac_rigid, rotation_std_deg
 from omip_py.models.small_arrays import median, row_norms
 
 __all__ = [
@@ -125,6 +125,10 @@ def correct_body(
         body.low_frames += 1
         return np.zeros(0, np.int64)
     zb, Cb = z[rows], C[rows]
+    if (prediction is not None and body.articulated and body.id in prediction.poses
+            and (len(m) < c.keep_features
+                 or rotation_std_deg(zb, Cb) > c.birth_max_rotation_std_deg)):
+        return _correct_along_joint(body, k, zb, Cb, prediction, dt, noise, c)
     name, pred, inl = select_hypothesis(body, m.points_b, zb, Cb, prediction, dt, noise, c)
     est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], noise)
     r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, noise)
@@ -150,6 +154,95 @@ def correct_body(
     # after turning away shows a few, and without them it would leave the model.
     low = len(m) == 0 if body.articulated else len(m) < c.min_features
     body.low_frames = body.low_frames + 1 if low else 0
+    return freed
+
+
+def _correct_along_joint(
+    body: Body,
+    k: int,
+    zb: np.ndarray,
+    Cb: np.ndarray,
+    prediction: BodyPrediction,
+    dt: float,
+    noise: MotionNoise,
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """Correct a body with a known joint that shows fewer than ``keep_features`` features: along
+    its joint only.
+
+    A few features (a door turned nearly edge-on shows some along its hinge or its far edge) do
+    not fix six degrees of freedom: a free update from them tilts the body by degrees, and the
+    joint level reads the tilt as a shifted axis. They do fix the one degree of freedom of the
+    joint. The body is predicted along its joint (level 3's kinematic prediction); the joint
+    displacement q from there that fits the features best (Gauss-Newton on the features'
+    Mahalanobis distances, those outside the gate left out) moves it; its pose covariance shrinks
+    along the joint only, by the information the features give about q.
+
+    Args:
+        body: the body, corrected in place.
+        k: frame index.
+        zb, Cb: its members' features (K, 3) and covariances (K, 3, 3) in camera0.
+        prediction: level 3's prediction, which holds the body's pose and unit twist.
+        dt: time since the last frame (s).
+        noise: the motion and measurement noise.
+        config: the level's settings.
+
+    Returns:
+        The ids of the members that left the body (outside the gate too long).
+    """
+    c, m = config, body.members
+    g = prediction.generators[body.id]
+    pred = body_ekf.predict_to_pose(body.est, prediction.poses[body.id], dt, noise,
+                                    prediction.covariances.get(body.id))
+    W = np.linalg.inv(Cb + noise.model_std_m**2 * np.eye(3))
+    x0 = se3.transform_points(pred.pose, m.points_b)
+    q, info = 0.0, 0.0
+    inl = np.ones(len(m), bool)
+    for step in range(3):
+        x = se3.transform_points(se3.exp(g * q), x0)
+        J = np.cross(g[:3], x) + g[3:]
+        r = zb - x
+        d2 = np.einsum("ki,kij,kj->k", r, W, r)
+        if step > 0:
+            inl = d2 < c.gate_chi2
+        WJ = np.einsum("kij,kj->ki", W[inl], J[inl])
+        info = float(np.einsum("ki,ki->", J[inl], WJ))
+        if info <= 1e-12:
+            q, info = 0.0, 0.0
+            break
+        q += float(np.einsum("ki,ki->", r[inl], WJ)) / info
+    x = se3.transform_points(se3.exp(g * q), x0)
+    r = zb - x
+    inl = np.einsum("ki,kij,kj->k", r, W, r) < c.gate_chi2
+    pose = se3.exp(g * q) @ pred.pose
+    est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
+    kinematic = prediction.covariances.get(body.id)
+    if kinematic is not None:
+        # Off the joint the pose is as uncertain as the joint level's prediction, not as a free
+        # body's unmeasured random walk (which would soon make it unidentifiable).
+        cov = est.cov.copy()
+        cov[:6, :6] = kinematic
+        cov[:6, 6:] = cov[6:, :6] = 0.0
+        est = BodyEstimate(est.pose, est.twist, cov)
+    if info > 0.0 and inl.any():
+        # a measurement of the pose's coordinate along the joint, u' delta, of variance 1/info
+        # in units of q (|g_b| per unit of q)
+        g_b = se3.adjoint(se3.inverse(pose)) @ g
+        n = float(np.linalg.norm(g_b))
+        H = np.zeros(len(est.cov))
+        H[:6] = g_b / n
+        PH = est.cov @ H
+        cov = est.cov - np.outer(PH, PH) / (float(H @ PH) + n**2 / info)
+        est = BodyEstimate(est.pose, est.twist, 0.5 * (cov + cov.T))
+    body.est, body.winner = est, "kinematic"
+    body.poses[k] = pose
+    if inl.any():
+        body.seen = (k, pose)
+    for f in [f for f in body.poses if f < k - c.history_frames]:
+        del body.poses[f]
+    m.observe(inl, se3.transform_points(se3.inverse(pose), zb), c.body_coordinate_memory)
+    freed = m.keep(m.misses <= c.max_feature_misses)
+    body.low_frames = body.low_frames + 1 if len(m) == 0 else 0
     return freed
 
 

@@ -14,7 +14,7 @@ from omip_py.compiled import compiled
 
 __all__ = [
     "kabsch", "kabsch_batch", "RansacResult", "ransac_rigid", "rotations_from_cross_covariance",
-    "skip_ransac_draws", "consensus", "refine_consensus", "weighted_kabsch",
+    "skip_ransac_draws", "consensus", "refine_consensus", "weighted_kabsch", "rotation_std_deg",
 ]
 
 
@@ -265,3 +265,14 @@ def refine_consensus(
         return RansacResult(T, inliers, float("inf"))
     e2 = ((P[inliers] @ T[:3, :3].T + T[:3, 3] - Q[inliers]) ** 2).sum(axis=1)
     return RansacResult(T, inliers, float(np.sqrt(e2.mean())))
+
+
+def rotation_std_deg(points: np.ndarray, covs: np.ndarray) -> float:
+    """The 1-sigma error (deg) of a rotation fitted to points (K, 3) with covariances (K, 3, 3),
+    about their principal axis (the worst determined): the points' noise over the root sum of
+    squares of their distances from that axis."""
+    if len(points) < 3:
+        return float("inf")
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    noise = float(np.sqrt(np.mean(np.trace(covs, axis1=1, axis2=2)) / 3.0))
+    return float(np.degrees(noise / max(float(np.hypot(sv[1], sv[2])), 1e-9)))
