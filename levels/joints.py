@@ -125,6 +125,10 @@ class _Pair:
     history: list[Measurement] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)  # T_p_c(t) (4, 4) per measurement
     pose_covs: list[np.ndarray] = field(default_factory=list)  # (6, 6) per measurement
+    # per measurement: a body of the pair was measured along its joint only (level 2)
+    along_joint: list[bool] = field(default_factory=list)
+    # per measurement: the (parent, child) registration segments (``BodyState.segment``)
+    segments: list[tuple[int, int]] = field(default_factory=list)
     last_stamp: float | None = None
     last_frame: int = -1
     probabilities: dict[str, float] = field(default_factory=dict)
@@ -307,6 +311,8 @@ class JointLevel:
         pair.history.append(m)
         pair.poses.append(T_p_c)
         pair.pose_covs.append(cov_pc)
+        pair.along_joint.append(p.along_joint or c.along_joint)
+        pair.segments.append((p.segment, c.segment))
         if len(pair.history) > max(self.config.max_history, 4):
             _thin(pair)
         lam = self._lambda
@@ -628,6 +634,10 @@ class JointLevel:
                 covs = np.array(
                     [cov + self._floor(6) for cov in pair.pose_covs]
                 )
+                covs = _without_joint_free_directions(
+                    covs, meas, np.array(pair.along_joint, dtype=bool), js.type,
+                    f.axis, getattr(f, "point", np.zeros(3)),  # type: ignore[attr-defined]
+                )
                 ref = pair.T_ref
             else:
                 meas = np.array([m.x for m in pair.history])
@@ -637,6 +647,9 @@ class JointLevel:
             keep = ~np.array(f.rejected[-len(meas):], dtype=bool)
             if keep.sum() < max(3, len(meas) // 2):
                 keep[:] = True
+            # poses after a body's registration along its joint share that moment's offset
+            seg_ids = {sg: n for n, sg in enumerate(dict.fromkeys(pair.segments))}
+            segments = np.array([seg_ids[sg] for sg in pair.segments], dtype=int)
             res = refine_joint(
                 js.type,
                 meas[keep],
@@ -648,6 +661,7 @@ class JointLevel:
                 values0=values0[keep],
                 huber_k=self.config.refine_huber_k,
                 max_iterations=self.config.refine_max_iterations,
+                segments=segments[keep] if self.kind == "pose" else None,
             )
             out.append(self._refined_state(js, pair, res))
         refined = JointSet(self._online.frame_index, self._online.stamp, tuple(out), self._tree)
@@ -684,6 +698,37 @@ class JointLevel:
         )
 
 
+#: Variance (rad^2 and m^2) given to a pose measured along its joint only off that joint: the
+#: refinement takes its joint value from it and nothing about the axis.
+_OFF_JOINT_VAR = 1e2
+
+
+def _without_joint_free_directions(
+    covs: np.ndarray, poses: np.ndarray, along: np.ndarray, joint_type: str,
+    axis: np.ndarray, point: np.ndarray,
+) -> np.ndarray:
+    """The covariances (N, 6, 6) of relative poses (N, 4, 4), those measured along the joint only
+    (``along`` (N,)) widened off the joint by ``_OFF_JOINT_VAR``.
+
+    Level 2 measures a body whose features in view cannot fix its pose along its joint only: off
+    the joint such a pose is the joint level's own prediction, and taken at its covariance it
+    would hold the refined axis where the online filter had it.
+    """
+    out = np.array(covs, dtype=float)
+    if not along.any():
+        return out
+    a = np.asarray(axis, dtype=float)
+    if joint_type == "revolute":
+        xi = np.concatenate([a, -np.cross(a, np.asarray(point, dtype=float))])
+    else:
+        xi = np.concatenate([np.zeros(3), a])
+    for i in np.flatnonzero(along):
+        u = se3.adjoint(se3.inverse(poses[i])) @ xi
+        u /= np.linalg.norm(u)
+        out[i] += _OFF_JOINT_VAR * (np.eye(6) - np.outer(u, u))
+    return out
+
+
 def _thin(pair: _Pair) -> None:
     """Keep every other measurement of the older half of a pair's history (its poses alike):
     the recent motion stays whole, the early motion stays represented."""
@@ -693,6 +738,8 @@ def _thin(pair: _Pair) -> None:
     pair.history = [pair.history[i] for i in keep]
     pair.poses = [pair.poses[i] for i in keep]
     pair.pose_covs = [pair.pose_covs[i] for i in keep]
+    pair.along_joint = [pair.along_joint[i] for i in keep]
+    pair.segments = [pair.segments[i] for i in keep]
     pair.arc = None
     # each filter's outlier flags end with the latest measurement, as the history does
     members = [

@@ -394,6 +394,8 @@ class RigidBodyLevel:
                 poses[birth.frames[-1]], twist, self._reset_cov(points_b.mean(axis=0))
             )
             returning.members, returning.poses, returning.low_frames = Members(), poses, 0
+            returning.segment += 1
+            returning.last_free_frame = int(birth.frames[-1])
             returning.add_members(ids, points_b)
             self._bodies.append(returning)
             self._bodies.sort(key=lambda b: b.id)
@@ -406,6 +408,7 @@ class RigidBodyLevel:
             ),
             members=Members(),
             poses=poses,
+            last_free_frame=int(birth.frames[-1]),
         )
         body.add_members(ids, points_b)
         self._next_id += 1
@@ -504,8 +507,10 @@ class RigidBodyLevel:
         feature_body = dict.fromkeys(self._static.ids.tolist(), STATIC_BODY)
         for b in self._bodies:
             # Born bodies are reported while they keep their features in view, and while level 3
-            # carries them along their joint: it then keeps predicting them.
-            observed = len(b.members) >= b.keep_minimum(self.config)
+            # carries them along their joint: it then keeps predicting them. A body measured
+            # along its joint is observed (its joint value is measured; off the joint its pose
+            # is the prediction's, with the prediction's covariance).
+            observed = len(b.members) >= b.keep_minimum(self.config) or b.along_joint
             if not observed and not b.articulated:
                 continue
             surface = np.concatenate([b.members.points_b, b.surface])
@@ -524,6 +529,8 @@ class RigidBodyLevel:
                     else se3.transform_points(b.est.pose, centre_b[None])[0],
                     first_frame=b.first_frame,
                     observed=observed,
+                    along_joint=b.along_joint,
+                    segment=b.segment,
                 )
             )
             feature_body.update(dict.fromkeys(b.members.ids.tolist(), b.id))

@@ -343,6 +343,9 @@ def join(
     poses = np.stack([body.pose_at(f) for f in frames])
     q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], pts - poses[:, None, :3, 3])
     body.add_members(ids, q.mean(axis=0))
+    if max(frames) > body.last_free_frame:
+        # placed by poses its features did not measure freely: their error stays with them
+        body.segment += 1
 
 
 def joint_motion(g: np.ndarray, p0: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -459,4 +462,6 @@ def join_along_joint(
     twist = se3.adjoint(se3.inverse(poses[-1])) @ (g * rate)
     body.est = dataclasses.replace(body.est, pose=poses[-1], twist=twist)
     body.seen = (window[-1], poses[-1])
+    if window[-1] > body.last_free_frame:
+        body.segment += 1
     return ids[good]

@@ -53,6 +53,16 @@ class Body:
         return config.keep_features if self.articulated else config.min_features
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
+    segment: int = 0
+    """How many times features were placed on it by poses not measured freely (coasted, or
+    measured along its joint only: features that joined it out of view, a retired body back in
+    view): each such registration carries the pose error of that moment into every later pose,
+    a constant offset that the joint level's refinement frees per segment."""
+    last_free_frame: int = -1
+    """The last frame whose pose its features measured freely (six degrees of freedom)."""
+    along_joint: bool = False
+    """Whether its last correction measured it along its joint only, from features in view too
+    few to fix its pose (``keep_features``)."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Body-frame coordinates of features it has held (the latest ``SURFACE_POINTS``): where to
     recognise the part when it comes back after its retirement."""
@@ -106,6 +116,7 @@ def correct_body(
     """
     c, m = config, body.members
     body.articulated = prediction is not None and body.id in prediction.generators
+    body.along_joint = False
     if prediction is not None and body.articulated:
         body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
@@ -146,6 +157,7 @@ def correct_body(
     body.est, body.winner = est, name
     body.poses[k] = est.pose
     body.seen = (k, est.pose)
+    body.last_free_frame = k
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
@@ -167,22 +179,25 @@ def _correct_along_joint(
     noise: MotionNoise,
     config: RigidBodiesConfig,
 ) -> np.ndarray:
-    """Correct a body with a known joint that shows fewer than ``keep_features`` features: along
-    its joint only.
+    """Correct a body with a known joint whose features in view cannot fix its pose: along its
+    joint only.
 
-    A few features (a door turned nearly edge-on shows some along its hinge or its far edge) do
-    not fix six degrees of freedom: a free update from them tilts the body by degrees, and the
-    joint level reads the tilt as a shifted axis. They do fix the one degree of freedom of the
-    joint. The body is predicted along its joint (level 3's kinematic prediction); the joint
-    displacement q from there that fits the features best (Gauss-Newton on the features'
-    Mahalanobis distances, those outside the gate left out) moves it; its pose covariance shrinks
-    along the joint only, by the information the features give about q.
+    A few features (a door turned nearly edge-on shows some along its hinge or its far edge), or
+    features on a line, do not fix six degrees of freedom: a free update from them tilts the body
+    by degrees, and the joint level reads the tilt as a shifted axis. They do measure the one
+    degree of freedom of the joint. The joint displacement q from level 3's prediction is
+    estimated by a one-dimensional Kalman update: the prediction's variance along the joint is
+    the prior, each feature's residual is linearised along the joint (Gauss-Newton), a feature
+    whose residual the prior and its noise cannot explain (the chi-square gate) is left out, and
+    the pose covariance shrinks along the joint only. Off the joint the pose keeps the
+    prediction's covariance, not a free body's unmeasured random walk.
 
     Args:
         body: the body, corrected in place.
         k: frame index.
         zb, Cb: its members' features (K, 3) and covariances (K, 3, 3) in camera0.
-        prediction: level 3's prediction, which holds the body's pose and unit twist.
+        prediction: level 3's prediction, which holds the body's pose, its covariance and the
+            joint's unit twist.
         dt: time since the last frame (s).
         noise: the motion and measurement noise.
         config: the level's settings.
@@ -192,52 +207,49 @@ def _correct_along_joint(
     """
     c, m = config, body.members
     g = prediction.generators[body.id]
-    pred = body_ekf.predict_to_pose(body.est, prediction.poses[body.id], dt, noise,
-                                    prediction.covariances.get(body.id))
-    W = np.linalg.inv(Cb + noise.model_std_m**2 * np.eye(3))
-    x0 = se3.transform_points(pred.pose, m.points_b)
+    T_pred = prediction.poses[body.id]
+    est = body_ekf.predict_to_pose(body.est, T_pred, dt, noise)
+    P = prediction.covariances.get(body.id)
+    if P is None:
+        P = est.cov[:6, :6]
+    # the prior: q = 0 with the prediction's variance along the joint (in units of q)
+    g_b = se3.adjoint(se3.inverse(T_pred)) @ g
+    n2 = float(g_b @ g_b)
+    var_q = float(g_b @ P @ g_b) / n2**2
+    C = Cb + noise.model_std_m**2 * np.eye(3)
+    x0 = se3.transform_points(T_pred, m.points_b)
+    J = np.cross(g[:3], x0) + g[3:]
+    r = zb - x0
+    S = C + var_q * np.einsum("ki,kj->kij", J, J)
+    inl = np.einsum("ki,kij,kj->k", r, np.linalg.inv(S), r) < c.gate_chi2
+    W = np.linalg.inv(C)
     q, info = 0.0, 0.0
-    inl = np.ones(len(m), bool)
-    for step in range(3):
-        x = se3.transform_points(se3.exp(g * q), x0)
-        J = np.cross(g[:3], x) + g[3:]
-        r = zb - x
-        d2 = np.einsum("ki,kij,kj->k", r, W, r)
-        if step > 0:
-            inl = d2 < c.gate_chi2
-        WJ = np.einsum("kij,kj->ki", W[inl], J[inl])
-        info = float(np.einsum("ki,ki->", J[inl], WJ))
-        if info <= 1e-12:
-            q, info = 0.0, 0.0
-            break
-        q += float(np.einsum("ki,ki->", r[inl], WJ)) / info
-    x = se3.transform_points(se3.exp(g * q), x0)
-    r = zb - x
-    inl = np.einsum("ki,kij,kj->k", r, W, r) < c.gate_chi2
-    pose = se3.exp(g * q) @ pred.pose
-    est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
-    kinematic = prediction.covariances.get(body.id)
-    if kinematic is not None:
-        # Off the joint the pose is as uncertain as the joint level's prediction, not as a free
-        # body's unmeasured random walk (which would soon make it unidentifiable).
-        cov = est.cov.copy()
-        cov[:6, :6] = kinematic
-        cov[:6, 6:] = cov[6:, :6] = 0.0
-        est = BodyEstimate(est.pose, est.twist, cov)
-    if info > 0.0 and inl.any():
-        # a measurement of the pose's coordinate along the joint, u' delta, of variance 1/info
-        # in units of q (|g_b| per unit of q)
-        g_b = se3.adjoint(se3.inverse(pose)) @ g
-        n = float(np.linalg.norm(g_b))
-        H = np.zeros(len(est.cov))
-        H[:6] = g_b / n
-        PH = est.cov @ H
-        cov = est.cov - np.outer(PH, PH) / (float(H @ PH) + n**2 / info)
-        est = BodyEstimate(est.pose, est.twist, 0.5 * (cov + cov.T))
-    body.est, body.winner = est, "kinematic"
+    if var_q > 0.0 and inl.any():
+        for _ in range(3):
+            x = se3.transform_points(se3.exp(g * q), x0)
+            J = np.cross(g[:3], x) + g[3:]
+            WJ = np.einsum("kij,kj->ki", W[inl], J[inl])
+            info = float(np.einsum("ki,ki->", J[inl], WJ))
+            grad = float(np.einsum("ki,ki->", zb[inl] - x[inl], WJ)) - q / var_q
+            q += grad / (info + 1.0 / var_q)
+    pose = se3.exp(g * q) @ T_pred
+    if q != 0.0:
+        est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
+    cov = est.cov.copy()
+    cov[:6, :6] = P
+    cov[:6, 6:] = cov[6:, :6] = 0.0
+    if info > 0.0:
+        # the coordinate of the pose along the joint, u' delta with u = g_b / |g_b|, measured with
+        # the variance |g_b|^2 / info
+        H = np.zeros(len(cov))
+        H[:6] = g_b / np.sqrt(n2)
+        PH = cov @ H
+        cov = cov - np.outer(PH, PH) / (float(H @ PH) + n2 / info)
+    body.est, body.winner = BodyEstimate(pose, est.twist, 0.5 * (cov + cov.T)), "kinematic"
     body.poses[k] = pose
-    if inl.any():
+    if info > 0.0:
         body.seen = (k, pose)
+        body.along_joint = True
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(pose), zb), c.body_coordinate_memory)

@@ -33,6 +33,10 @@ __all__ = ["RefineResult", "refine_joint"]
 
 _A, _P, _R = 0, 1, 2
 _Q0 = 10
+_OFFSET_FREE_VAR = 1.0
+"""Variance (rad^2, m^2) of a segment's offset off the joint: free against any real error."""
+_OFFSET_HELD_VAR = 1e-8
+"""Variance of a segment's offset along the joint: none (the value is the joint's)."""
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ def refine_joint(
     values0: np.ndarray,
     huber_k: float = 1.345,
     max_iterations: int = 50,
+    segments: np.ndarray | None = None,
 ) -> RefineResult:
     """Refine a joint by robust nonlinear least squares over all its measurements.
 
@@ -113,6 +118,12 @@ def refine_joint(
         huber_k: Huber threshold in sigmas per residual component (the whitened residual's
             norm is compared with ``huber_k * sqrt(d)``).
         max_iterations: Levenberg-Marquardt iteration limit.
+        segments: relative poses only: the registration segment (N,) of every measurement, 0
+            for the reference's. The poses of a segment s > 0 are taken against a reference of
+            their own, ``T_ref C_s``: an offset ``C_s`` that is free off the joint (a body whose
+            features were placed by its pose along a joint known only roughly carries that
+            pose's error ever after) and held to none along it (the joint value is not
+            re-estimated by the offset).
 
     Returns:
         The RefineResult.
@@ -143,7 +154,7 @@ def refine_joint(
         i = keys[-1] - _Q0
         a, da, p, dp = unpack(v)
         q = float(v.atVector(keys[-1])[0])
-        T_ref = v.atPose3(_R).matrix()
+        T_ref = v.atPose3(keys[-2]).matrix()
         xi, d_a, d_p, d_q = _twist(joint_type, a, p, q)
         E = se3.inverse(se3.exp(xi) @ T_ref) @ measurements[i]
         e = se3.log(E)
@@ -204,12 +215,31 @@ def refine_joint(
             )
         )
     error_fn = pose_error if poses else position_error
-    keys_common = [_A, _P, _R] if revolute else [_A, _R]
+    keys_common = [_A, _P] if revolute else [_A]
+    seg = np.zeros(len(measurements), dtype=int) if segments is None or not poses \
+        else np.asarray(segments, dtype=int)
+    ref_key = {0: _R}
+    for s_id in sorted(set(seg.tolist()) - {0}):
+        # the segment's own reference, started where its first pose and value put it
+        ref_key[s_id] = _Q0 + len(measurements) + len(ref_key)
+        i0 = int(np.flatnonzero(seg == s_id)[0])
+        xi0 = _twist(joint_type, a0, p0, float(values0[i0]))[0]
+        R_s = se3.exp(-xi0) @ measurements[i0]
+        values.insert(ref_key[s_id], gtsam.Pose3(R_s))
+        # held to the first reference along the joint (the unit twist in its frame), free off it
+        u = se3.adjoint(se3.inverse(np.asarray(reference, dtype=float))) @ _twist(
+            joint_type, a0, p0, 0.0)[3]
+        u /= np.linalg.norm(u)
+        uu = np.outer(u, u)
+        offset_cov = _OFFSET_FREE_VAR * (np.eye(6) - uu) + _OFFSET_HELD_VAR * uu
+        graph.add(gtsam.BetweenFactorPose3(
+            _R, ref_key[s_id], gtsam.Pose3(), gtsam.noiseModel.Gaussian.Covariance(offset_cov)))
     for i in range(len(measurements)):
         values.insert(_Q0 + i, np.array([float(values0[i])]))
         cov = 0.5 * (covariances[i] + covariances[i].T)
         noise = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Gaussian.Covariance(cov))
-        graph.add(gtsam.CustomFactor(noise, [*keys_common, _Q0 + i], error_fn))
+        keys = [*keys_common, ref_key[int(seg[i])] if poses else _R, _Q0 + i]
+        graph.add(gtsam.CustomFactor(noise, keys, error_fn))
 
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)

@@ -267,11 +267,13 @@ class RigidBodiesConfig:
     """A segment needs at least this many features to become a body (seed 003)."""
     keep_features: int = 6
     """A body whose joint the joint level knows (a prismatic or revolute child of the static body)
-    is measured while at least this many of its features are in view (others need
-    ``min_features``): a part whose face turns away (a door dropping open, a lid lifted past
-    vertical) loses most of its features before new ones on its other faces join it. Such a body
-    is retired only once none of its features is in view (``coast_frames``); any other body
-    below its minimum, after ``retire_after_frames``."""
+    is measured freely (six degrees of freedom) while at least this many of its features are in
+    view and they determine its rotation to ``birth_max_rotation_std_deg`` (not all on a line);
+    otherwise it is corrected along its joint only (the joint displacement from level 3's
+    prediction that its features fit). A part whose face turns away (a door dropping open, a lid
+    lifted past vertical) loses most of its features before new ones on its other faces join it.
+    Such a body is retired only once none of its features is in view (``coast_frames``); any
+    other body below ``min_features``, after ``retire_after_frames``."""
     ransac_error_m: float = 0.02
     """Mean corrected feature error above which the RANSAC fallback re-estimates the motion."""
     seed: int = 0
@@ -348,7 +350,9 @@ class RigidBodiesConfig:
     """A segment founds a body only when its features determine its rotation to this (deg, 1
     sigma, from their noise and their spread about their principal axis): features along a line
     (a door's edge) leave the rotation about it free, and the errors a newborn starts with stay
-    in its members' coordinates. Such a segment waits for more features."""
+    in its members' coordinates. Such a segment waits for more features. A body with a known
+    joint whose features in view do not meet it is corrected along its joint only
+    (``keep_features``)."""
     link_m: float = 0.08
     """Features of one body are connected at this spacing (m), or at ``link_spacing`` times their
     median nearest-neighbour distance if larger: a newborn body keeps the largest group of its

@@ -189,6 +189,12 @@ class BodyState:
         observed: False while too few of the body's features are in view to measure it (a face
             turned away, a part behind a hand): its pose is then coasted, along its joint when the
             joint level predicts it, and the joint level does not take it as a measurement.
+        along_joint: True when too few of its features were in view to fix its pose, or they lay
+            on a line, and level 2 measured it along its joint only (its joint value): off the
+            joint its pose is the joint level's prediction.
+        segment: how many times level 2 placed new features on the body by its pose along its
+            joint (features joining it out of view, a retired body back in view); poses of one
+            segment share that registration's offset.
     """
 
     id: int
@@ -201,6 +207,8 @@ class BodyState:
     first_frame: int
     static: bool = False
     observed: bool = True
+    along_joint: bool = False
+    segment: int = 0
 
 
 @dataclass(frozen=True)

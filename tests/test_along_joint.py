@@ -33,8 +33,12 @@ def _opening_door(points_b: np.ndarray, frames: int, predicted_rate: float, nois
     rot_err, centre_err = [], []
     for k in range(1, frames + 1):
         truth = se3.exp(HINGE * (Q0 + RATE * k))
-        prediction = BodyPrediction(k / 30.0, {1: se3.exp(HINGE * predicted_rate) @ body.est.pose},
-                                    {1: np.eye(6) * 1e-6}, {1: HINGE})
+        # as level 3 predicts: the pose advanced along the joint, its covariance the body's
+        # plus the step's (half the rate, 1 sigma) along the joint
+        T_pred = se3.exp(HINGE * predicted_rate) @ body.est.pose
+        g_b = se3.adjoint(se3.inverse(T_pred)) @ HINGE
+        cov = body.est.cov[:6, :6] + np.outer(g_b, g_b) * (0.5 * RATE) ** 2
+        prediction = BodyPrediction(k / 30.0, {1: T_pred}, {1: cov}, {1: HINGE})
         z = se3.transform_points(truth, points_b) + rng.normal(0.0, noise_m, points_b.shape)
         C = np.tile(np.eye(3) * noise_m**2, (len(z), 1, 1))
         correct_body(body, k, np.arange(len(z)), z, C, prediction, 1 / 30.0, noise,
