@@ -67,3 +67,39 @@ def test_segments_without_offset_refine_as_one_trajectory():
     assert axis_error_deg(two.axis, AXIS) < 0.3
     assert _hinge_error_m(two) < 0.003
     assert abs(two.values[-1] - one.values[-1]) < 0.01
+
+
+def test_poses_measured_along_the_joint_leave_the_axis_to_the_others():
+    # 40 poses measured freely, then 30 that level 2 measured along the joint as level 3 knew it
+    # then: 4 degrees off the true axis. Taken at their covariance they tilt the refined axis;
+    # widened off the joint they give their values only.
+    from omip_py.levels.joints import _without_joint_free_directions
+
+    rng = np.random.default_rng(4)
+    xi = np.concatenate([AXIS, np.cross(POINT, AXIS)])
+    tilt = np.radians(4.0)
+    a_old = np.array([np.sin(tilt), np.cos(tilt), 0.0])
+    xi_old = np.concatenate([a_old, np.cross(POINT, a_old)])
+    T_ref = se3.make_pose(t=np.array([0.55, 0.0, 1.4]))
+    q = np.linspace(0.0, 1.4, 70)
+    sigma = np.array([0.003] * 3 + [0.001] * 3)
+    poses, along = [], np.arange(70) >= 40
+    for i, qi in enumerate(q):
+        if along[i]:
+            # carried from the last free pose along the old axis
+            T = se3.exp(xi_old * (qi - q[39])) @ se3.exp(xi * q[39]) @ T_ref
+        else:
+            T = se3.exp(xi * qi) @ T_ref @ se3.exp(rng.normal(0.0, sigma))
+        poses.append(T)
+    poses = np.array(poses)
+    covs = np.tile(np.diag(sigma**2), (70, 1, 1))
+    widened = _without_joint_free_directions(covs, poses, along, "revolute", a_old, POINT)
+
+    def refined_axis(c):
+        return refine_joint("revolute", poses, c, T_ref, np.zeros((6, 6)), axis0=a_old,
+                            point0=POINT, values0=q).axis
+
+    tilted = axis_error_deg(refined_axis(covs), AXIS)
+    kept = axis_error_deg(refined_axis(widened), AXIS)
+    assert tilted > 0.5
+    assert kept < 0.2
