@@ -125,10 +125,11 @@ class _Pair:
     history: list[Measurement] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)  # T_p_c(t) (4, 4) per measurement
     pose_covs: list[np.ndarray] = field(default_factory=list)  # (6, 6) per measurement
-    # per measurement: a body of the pair was measured along its joint only (level 2)
+    # per measurement: the child was measured along its joint only (level 2)
     along_joint: list[bool] = field(default_factory=list)
-    # per measurement: the (parent, child) registration segments (``BodyState.segment``)
-    segments: list[tuple[int, int]] = field(default_factory=list)
+    # per measurement: the child's registration segment (``BodyState.segment``): its offset is
+    # a right one, as the refinement models it
+    segments: list[int] = field(default_factory=list)
     last_stamp: float | None = None
     last_frame: int = -1
     probabilities: dict[str, float] = field(default_factory=dict)
@@ -311,8 +312,8 @@ class JointLevel:
         pair.history.append(m)
         pair.poses.append(T_p_c)
         pair.pose_covs.append(cov_pc)
-        pair.along_joint.append(p.along_joint or c.along_joint)
-        pair.segments.append((p.segment, c.segment))
+        pair.along_joint.append(c.along_joint)
+        pair.segments.append(c.segment)
         if len(pair.history) > max(self.config.max_history, 4):
             _thin(pair)
         lam = self._lambda

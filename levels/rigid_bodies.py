@@ -364,6 +364,8 @@ class RigidBodyLevel:
                 last = birth.frames[-1]
                 T_b_birth = se3.inverse(existing.pose_at(last)) @ birth.poses[-1]
                 existing.add_members(ids, se3.transform_points(T_b_birth, points_b))
+                if last > existing.last_free_frame:
+                    existing.segment += 1
                 return
         first, poses = birth.first_frame, dict(zip(birth.frames, birth.poses, strict=True))
         twist = birth.twist
@@ -396,6 +398,7 @@ class RigidBodyLevel:
             returning.members, returning.poses, returning.low_frames = Members(), poses, 0
             returning.segment += 1
             returning.last_free_frame = int(birth.frames[-1])
+            returning.measured = True
             returning.add_members(ids, points_b)
             self._bodies.append(returning)
             self._bodies.sort(key=lambda b: b.id)
@@ -510,7 +513,8 @@ class RigidBodyLevel:
             # carries them along their joint: it then keeps predicting them. A body measured
             # along its joint is observed (its joint value is measured; off the joint its pose
             # is the prediction's, with the prediction's covariance).
-            observed = len(b.members) >= b.keep_minimum(self.config) or b.along_joint
+            observed = b.measured and (len(b.members) >= b.keep_minimum(self.config)
+                                       or b.along_joint)
             if not observed and not b.articulated:
                 continue
             surface = np.concatenate([b.members.points_b, b.surface])

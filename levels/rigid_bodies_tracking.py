@@ -63,6 +63,10 @@ class Body:
     along_joint: bool = False
     """Whether its last correction measured it along its joint only, from features in view too
     few to fix its pose (``keep_features``)."""
+    measured: bool = True
+    """Whether its last correction measured it at all (freely or along its joint; a newborn is,
+    by its trajectory): False while it is coasted, or while none of its features in view fits its
+    joint's motion."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Body-frame coordinates of features it has held (the latest ``SURFACE_POINTS``): where to
     recognise the part when it comes back after its retirement."""
@@ -116,7 +120,7 @@ def correct_body(
     """
     c, m = config, body.members
     body.articulated = prediction is not None and body.id in prediction.generators
-    body.along_joint = False
+    body.along_joint = body.measured = False
     if prediction is not None and body.articulated:
         body.joint_twist = prediction.generators[body.id]
     if len(m) == 0:
@@ -139,7 +143,9 @@ def correct_body(
     if (prediction is not None and body.articulated and body.id in prediction.poses
             and (len(m) < c.keep_features
                  or rotation_std_deg(zb, Cb) > c.birth_max_rotation_std_deg)):
-        return _correct_along_joint(body, k, zb, Cb, prediction, dt, noise, c)
+        freed = _correct_along_joint(body, k, zb, Cb, prediction, dt, noise, c)
+        if freed is not None:
+            return freed
     name, pred, inl = select_hypothesis(body, m.points_b, zb, Cb, prediction, dt, noise, c)
     est = body_ekf.update(pred, m.points_b[inl], zb[inl], Cb[inl], noise)
     r, d2, _ = body_ekf.innovations(est, m.points_b, zb, Cb, noise)
@@ -158,6 +164,7 @@ def correct_body(
     body.poses[k] = est.pose
     body.seen = (k, est.pose)
     body.last_free_frame = k
+    body.measured = True
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
@@ -178,7 +185,7 @@ def _correct_along_joint(
     dt: float,
     noise: MotionNoise,
     config: RigidBodiesConfig,
-) -> np.ndarray:
+) -> np.ndarray | None:
     """Correct a body with a known joint whose features in view cannot fix its pose: along its
     joint only.
 
@@ -203,7 +210,9 @@ def _correct_along_joint(
         config: the level's settings.
 
     Returns:
-        The ids of the members that left the body (outside the gate too long).
+        The ids of the members that left the body (outside the gate too long), or None (nothing
+        changed) when none of ``keep_features`` or more features fits the joint's motion: the
+        body is then left to the free update and its RANSAC fallback.
     """
     c, m = config, body.members
     g = prediction.generators[body.id]
@@ -222,13 +231,18 @@ def _correct_along_joint(
     r = zb - x0
     S = C + var_q * np.einsum("ki,kj->kij", J, J)
     inl = np.einsum("ki,kij,kj->k", r, np.linalg.inv(S), r) < c.gate_chi2
+    if not inl.any() and len(m) >= c.keep_features:
+        # none fits the joint's motion: enough to be measured freely, and refound by RANSAC
+        return None
     W = np.linalg.inv(C)
+    # features are correlated: together they carry at most max_independent_features' information
+    scale = min(1.0, c.max_independent_features / max(int(inl.sum()), 1))
     q, info = 0.0, 0.0
     if var_q > 0.0 and inl.any():
         for _ in range(3):
             x = se3.transform_points(se3.exp(g * q), x0)
             J = np.cross(g[:3], x) + g[3:]
-            WJ = np.einsum("kij,kj->ki", W[inl], J[inl])
+            WJ = scale * np.einsum("kij,kj->ki", W[inl], J[inl])
             info = float(np.einsum("ki,ki->", J[inl], WJ))
             grad = float(np.einsum("ki,ki->", zb[inl] - x[inl], WJ)) - q / var_q
             q += grad / (info + 1.0 / var_q)
@@ -249,7 +263,7 @@ def _correct_along_joint(
     body.poses[k] = pose
     if info > 0.0:
         body.seen = (k, pose)
-        body.along_joint = True
+        body.along_joint = body.measured = True
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(pose), zb), c.body_coordinate_memory)
