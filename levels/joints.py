@@ -62,6 +62,8 @@ from omip_py.models.joint_models import (
     circle_gain,
     cross,
     nearest_point_on_line,
+    prismatic_twist,
+    revolute_twist,
 )
 
 if TYPE_CHECKING:
@@ -719,10 +721,8 @@ def _without_joint_free_directions(
     if not along.any():
         return out
     a = np.asarray(axis, dtype=float)
-    if joint_type == "revolute":
-        xi = np.concatenate([a, -np.cross(a, np.asarray(point, dtype=float))])
-    else:
-        xi = np.concatenate([np.zeros(3), a])
+    xi = revolute_twist(a, np.asarray(point, dtype=float), 1.0) if joint_type == "revolute" \
+        else prismatic_twist(a, 1.0)
     for i in np.flatnonzero(along):
         u = se3.adjoint(se3.inverse(poses[i])) @ xi
         u /= np.linalg.norm(u)

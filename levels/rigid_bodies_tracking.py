@@ -161,13 +161,22 @@ def correct_body(
             inl = fit.inliers
             body.fallbacks += 1
     body.est, body.winner = est, name
-    body.poses[k] = est.pose
     body.seen = (k, est.pose)
     body.last_free_frame = k
     body.measured = True
+    return _hold(body, k, inl, zb, c)
+
+
+def _hold(body: Body, k: int, inl: np.ndarray, zb: np.ndarray, config: RigidBodiesConfig
+          ) -> np.ndarray:
+    """After a correction: the body's pose at frame k kept (older ones than the history
+    forgotten), its inliers' body-frame coordinates folded in, members outside the gate too long
+    freed (their ids returned), and its frames below its minimum counted."""
+    c, m = config, body.members
+    body.poses[k] = body.est.pose
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
-    m.observe(inl, se3.transform_points(se3.inverse(est.pose), zb), c.body_coordinate_memory)
+    m.observe(inl, se3.transform_points(se3.inverse(body.est.pose), zb), c.body_coordinate_memory)
     freed = m.keep(m.misses <= c.max_feature_misses)
     # A body with a known joint is kept while any of its features is in view: a door at rest
     # after turning away shows a few, and without them it would leave the model.
@@ -217,10 +226,9 @@ def _correct_along_joint(
     c, m = config, body.members
     g = prediction.generators[body.id]
     T_pred = prediction.poses[body.id]
-    est = body_ekf.predict_to_pose(body.est, T_pred, dt, noise)
     P = prediction.covariances.get(body.id)
     if P is None:
-        P = est.cov[:6, :6]
+        P = body_ekf.predict_to_pose(body.est, T_pred, dt, noise).cov[:6, :6]
     # the prior: q = 0 with the prediction's variance along the joint (in units of q)
     g_b = se3.adjoint(se3.inverse(T_pred)) @ g
     n2 = float(g_b @ g_b)
@@ -247,8 +255,7 @@ def _correct_along_joint(
             grad = float(np.einsum("ki,ki->", zb[inl] - x[inl], WJ)) - q / var_q
             q += grad / (info + 1.0 / var_q)
     pose = se3.exp(g * q) @ T_pred
-    if q != 0.0:
-        est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
+    est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
     cov = est.cov.copy()
     cov[:6, :6] = P
     cov[:6, 6:] = cov[6:, :6] = 0.0
@@ -260,16 +267,10 @@ def _correct_along_joint(
         PH = cov @ H
         cov = cov - np.outer(PH, PH) / (float(H @ PH) + n2 / info)
     body.est, body.winner = BodyEstimate(pose, est.twist, 0.5 * (cov + cov.T)), "kinematic"
-    body.poses[k] = pose
     if info > 0.0:
         body.seen = (k, pose)
         body.along_joint = body.measured = True
-    for f in [f for f in body.poses if f < k - c.history_frames]:
-        del body.poses[f]
-    m.observe(inl, se3.transform_points(se3.inverse(pose), zb), c.body_coordinate_memory)
-    freed = m.keep(m.misses <= c.max_feature_misses)
-    body.low_frames = body.low_frames + 1 if len(m) == 0 else 0
-    return freed
+    return _hold(body, k, inl, zb, c)
 
 
 def select_hypothesis(

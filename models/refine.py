@@ -219,19 +219,21 @@ def refine_joint(
     seg = np.zeros(len(measurements), dtype=int) if segments is None or not poses \
         else np.asarray(segments, dtype=int)
     ref_key = {0: _R}
-    for s_id in sorted(set(seg.tolist()) - {0}):
+    later = sorted(set(seg.tolist()) - {0})
+    if later:
+        # a segment's reference is held to the first along the joint (the unit twist in the
+        # first reference's frame) and free off it
+        u = se3.adjoint(se3.inverse(np.asarray(reference, dtype=float))) @ _twist(
+            joint_type, a0, p0, 0.0)[3]
+        uu = np.outer(u, u) / float(u @ u)
+        offset_cov = _OFFSET_FREE_VAR * (np.eye(6) - uu) + _OFFSET_HELD_VAR * uu
+    for s_id in later:
         # the segment's own reference, started where its first pose and value put it
         ref_key[s_id] = _Q0 + len(measurements) + len(ref_key)
         i0 = int(np.flatnonzero(seg == s_id)[0])
         xi0 = _twist(joint_type, a0, p0, float(values0[i0]))[0]
         R_s = se3.exp(-xi0) @ measurements[i0]
         values.insert(ref_key[s_id], gtsam.Pose3(R_s))
-        # held to the first reference along the joint (the unit twist in its frame), free off it
-        u = se3.adjoint(se3.inverse(np.asarray(reference, dtype=float))) @ _twist(
-            joint_type, a0, p0, 0.0)[3]
-        u /= np.linalg.norm(u)
-        uu = np.outer(u, u)
-        offset_cov = _OFFSET_FREE_VAR * (np.eye(6) - uu) + _OFFSET_HELD_VAR * uu
         graph.add(gtsam.BetweenFactorPose3(
             _R, ref_key[s_id], gtsam.Pose3(), gtsam.noiseModel.Gaussian.Covariance(offset_cov)))
     for i in range(len(measurements)):
