@@ -202,13 +202,47 @@ def _births_in_segment(
             inl = inl[group]
         if rotation_std_deg(pts[-1, inl], covs[-1, inl]) > config.birth_max_rotation_std_deg:
             continue
+        # Features detected on the part during the window (where it was seen moving) have not
+        # tracked it from w0; those near the group, tracked for ``assign_window`` frames and
+        # moved beyond their inlier distance, are tested against its trajectory as joining
+        # features would be, and count towards the body.
+        young = _young_near(np.flatnonzero(remaining & ~present_all[w0]), pts, present_all, w0,
+                            pts[-1, inl], config)
+        both = np.concatenate([inl, young])
         birth = _trajectory(
-            ids[inl], frames, pts[:, inl], present_all[:, inl], w0, stamps, config, rng,
-            _inlier_distance(covs[w0, inl] + covs[-1, inl], config),
+            ids[both], frames, pts[:, both], present_all[:, both], w0, stamps, config, rng,
+            np.concatenate([_inlier_distance(covs[w0, inl] + covs[-1, inl], config),
+                            _inlier_distance(2.0 * covs[-1, young], config)]),
+            anchors=len(inl),
         )
         if birth is not None:
+            remaining[young[np.isin(ids[young], birth.ids)]] = False
             out.append(birth)
     return out
+
+
+def _young_near(
+    cand: np.ndarray,
+    pts: np.ndarray,
+    present: np.ndarray,
+    w0: int,
+    group: np.ndarray,
+    config: RigidBodiesConfig,
+) -> np.ndarray:
+    """The features of ``cand`` (untracked at ``w0``) tracked for at least ``assign_window``
+    frames of the window to the last, within the link distance of the group's points (G, 3) at
+    the last frame, that moved beyond ``ransac_threshold_m`` over their own track."""
+    if len(cand) == 0:
+        return cand
+    tracked = present[w0:, cand]
+    cand = cand[(tracked.sum(axis=0) >= config.assign_window) & tracked[-1]]
+    if len(cand) == 0:
+        return cand
+    first = np.argmax(present[w0:, cand], axis=0) + w0
+    shift = np.linalg.norm(pts[-1, cand] - pts[first, cand], axis=1)
+    d, _ = cKDTree(group).query(pts[-1, cand], k=1)
+    near = d <= link_distance(group, config)
+    return cand[near & (shift > config.ransac_threshold_m)]
 
 
 def _inlier_distance(S: np.ndarray, config: RigidBodiesConfig) -> np.ndarray:
@@ -314,34 +348,57 @@ def _trajectory(
     config: RigidBodiesConfig,
     rng: np.random.Generator,
     inlier_m: np.ndarray | None = None,
+    anchors: int | None = None,
 ) -> Birth | None:
-    """Fit the pose at every frame of the window from ``w0``, drop features inconsistent with it
-    anywhere (further than ``inlier_m`` (K,), default ``ransac_threshold_m``, from it), then
-    carry the trajectory back over the earlier frames in which enough of the features were
+    """Fit the pose at every frame of the window from ``w0`` and drop the features inconsistent
+    with it as a body's tracking would free them: off the motion (further than ``inlier_m``
+    (K,), default ``ransac_threshold_m``) for more than ``max_feature_misses`` consecutive
+    frames. A feature off it for a frame or two (its depth window on a border, a tracking
+    glitch) stays, and those frames count neither in the poses nor in its body coordinates.
+    Then carry the trajectory back over the earlier frames in which enough of the features were
     tracked: the motion the part already made before the window (its young features were
     detected during the motion) belongs to the body. The body frame is camera0 at the first
-    frame of the trajectory, before which the body is taken to be at rest."""
-    good = np.ones(len(ids), bool)
+    frame of the trajectory, before which the body is taken to be at rest.
+
+    The first ``anchors`` features (default all) are tracked at ``w0``; the others, detected
+    later in the window, get their body coordinates from the anchors' poses and then take part
+    like them."""
     W = len(frames) - w0
-    poses = np.tile(np.eye(4), (W, 1, 1))
     p_w, pr_w = pts[w0:], present[w0:]
-    for _ in range(2):
-        for w in range(1, W):
-            m = good & pr_w[w]
+    limit = config.ransac_threshold_m if inlier_m is None else inlier_m
+    good = np.ones(len(ids), bool)
+    agree = pr_w.copy()
+    placed = np.arange(len(ids)) < (len(ids) if anchors is None else anchors)
+    points_b = np.where(placed[:, None], p_w[0], 0.0)  # body coordinates: positions at w0 first
+    poses = np.tile(np.eye(4), (W, 1, 1))
+    for _ in range(3):
+        for w in range(W):
+            m = good & agree[w] & placed
             if m.sum() >= 3:
-                poses[w] = kabsch(p_w[0, m], p_w[w, m])
-            else:
+                poses[w] = kabsch(points_b[m], p_w[w, m])
+            elif w:
                 poses[w] = poses[w - 1]
-        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], p_w[0]) + poses[:, None, :3, 3]
+        if not placed.all():
+            q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
+            late = ~placed
+            points_b[late] = np.nanmean(np.where(pr_w[:, late, None], q[:, late], np.nan), axis=0)
+            placed[:] = True
+        pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], points_b) + poses[:, None, :3, 3]
         err = np.linalg.norm(p_w - pred, axis=2)
-        limit = config.ransac_threshold_m if inlier_m is None else inlier_m
-        bad = np.nanmax(np.where(pr_w, err, 0.0), axis=0) > limit
-        good &= ~bad
+        off = pr_w & (np.where(pr_w, err, 0.0) > limit)
+        good &= _longest_run(off) <= config.max_feature_misses
         if good.sum() < config.min_features:
             return None
-    q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
-    q = np.where(pr_w[..., None], q, np.nan)
-    points_b = np.nanmean(q[:, good], axis=0)
+        agree = pr_w & ~off
+        q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
+        q = np.where(agree[..., None], q, np.nan)
+        seen: np.ndarray = np.any(agree, axis=0)
+        points_b = np.where(seen[:, None], np.nanmean(np.where(seen[None, :, None], q, 0.0),
+                                                      axis=0), points_b)
+    # re-base: the body frame is camera0 at the window's first frame
+    T0 = poses[0]
+    points_b = se3.transform_points(T0, points_b[good])
+    poses = poses @ se3.inverse(T0)[None]
     earlier = _earlier_poses(points_b, pts[:w0, good], present[:w0, good], config, rng)
     poses = np.concatenate([earlier, poses])
     frames = list(frames[w0 - len(earlier) :])
@@ -354,6 +411,16 @@ def _trajectory(
     dt = stamps[frames[-1]] - stamps[frames[-1 - m]]
     twist = se3.log(se3.inverse(poses[-1 - m]) @ poses[-1]) / dt if dt > 0 else np.zeros(6)
     return Birth(ids[good], points_b, frames, poses, twist)
+
+
+def _longest_run(flags: np.ndarray) -> np.ndarray:
+    """Longest run of consecutive True (K,) along the first axis of ``flags`` (W, K)."""
+    run = np.zeros(flags.shape[1], int)
+    best = np.zeros(flags.shape[1], int)
+    for row in flags:
+        run = np.where(row, run + 1, 0)
+        best = np.maximum(best, run)
+    return best
 
 
 def _earlier_poses(

@@ -324,12 +324,16 @@ class RigidBodiesConfig:
     view on it join it where the joint has carried it. While any of its features is in view it is
     kept (a door at rest after turning away shows a few)."""
     max_feature_misses: int = 2
-    """A feature outside its body's gate for more than this many consecutive frames is freed."""
+    """A feature outside its body's gate for more than this many consecutive frames is freed; a
+    segment founding a body keeps a feature off its motion for no more than as many frames of
+    its window (those frames count neither in the trajectory nor in its body coordinates)."""
     body_coordinate_memory: int = 5
     """Body-frame coordinates of a feature are the mean of its first this-many observations
     inside the gate (fixed afterwards, so that a body is not dragged by a feature leaving it)."""
     assign_window: int = 5
-    """Frames of track a free feature needs before it can join a body."""
+    """Frames of track a free feature needs before it can join a body. A feature detected on a
+    part during a birth's window and tracked this long counts towards founding the body when it
+    follows the trajectory that the older features fit."""
     assign_max_window: int = 20
     """Longest track (frames) over which a body's motion is tested against a free feature."""
     assign_confidence: float = 0.99

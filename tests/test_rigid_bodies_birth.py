@@ -134,3 +134,53 @@ def test_a_segment_freed_from_a_retired_body_founds_its_own():
     for i in ids.tolist():
         level._freed_from[i] = (7, 40)  # body 7, freed at frame 40, no longer alive
     assert level._carrier(ids, first_frame=30) is None
+
+
+def _part_and_glitches(seed: int, n: int = 17, frames: int = 30):
+    """Tracks of ``n`` points of a part moving 1 cm a frame, seen 1.2 m away (2 mm noise)."""
+    rng = np.random.default_rng(seed)
+    points = np.column_stack([rng.uniform(-0.1, 0.1, n), rng.uniform(-0.08, 0.08, n),
+                              np.full(n, 1.2)])
+    return points, *_segment_tracks(points, seed, frames)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_features_off_the_motion_for_two_frames_still_found_the_body(seed):
+    """A feature whose depth lands on a border for a frame or two (2.5 cm off) stays in the
+    newborn body, as its tracking would keep it; those frames do not bend the trajectory."""
+    config = RigidBodiesConfig()
+    points, frames, pts, covs = _part_and_glitches(seed)
+    truth = pts.copy()
+    for i, w in ((0, 10), (5, 17), (9, 24)):  # three of the 17 features, two frames each
+        pts[w:w + 2, i, 2] += 0.025
+    births = _births_in_segment(np.arange(len(points)), frames, pts, covs,
+                                {f: f / 30.0 for f in frames}, config, np.random.default_rng(0))
+    assert len(births) == 1, "17 features moving as one: a body"
+    birth = births[0]
+    assert {0, 5, 9} <= set(birth.ids.tolist()), "the features off for two frames stay"
+    end = se3.transform_points(birth.poses[-1], birth.points_b)
+    err = np.linalg.norm(end - truth[-1, birth.ids], axis=1)
+    assert np.median(err) < 0.003, f"trajectory off by {1e3 * np.median(err):.1f} mm"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_features_detected_during_the_motion_count_towards_the_body(seed):
+    """20 features tracked from the start, 6 of which leave the motion for five frames (more than
+    a body's tracking forgives), and 4 detected on the part during the motion (tracked 10
+    frames): the 18 that follow it found the body. A feature of the static surface next to the
+    part, detected as late, does not join it."""
+    config = RigidBodiesConfig()
+    points, frames, pts, covs = _part_and_glitches(seed, n=24)
+    pts[10:15, :6, 2] += 0.025
+    pts[:20, 20:] = np.nan  # the late ones, seen from frame 20
+    still = pts[-1, :1] + [0.0, 0.05, 0.0]  # beside the part where it ends
+    still_track = np.repeat(still[None], len(frames), axis=0)
+    still_track += np.random.default_rng(seed).normal(0.0, 0.002, still_track.shape)
+    still_track[:20] = np.nan
+    pts = np.concatenate([pts, still_track], axis=1)
+    covs = np.concatenate([covs, covs[:, :1]], axis=1)
+    births = _births_in_segment(np.arange(pts.shape[1]), frames, pts, covs,
+                                {f: f / 30.0 for f in frames}, config, np.random.default_rng(0))
+    assert len(births) == 1, "14 of the first features and the 4 late ones follow the part"
+    assert set(births[0].ids.tolist()) >= set(range(20, 24))
+    assert 24 not in births[0].ids.tolist()
