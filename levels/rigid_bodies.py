@@ -512,8 +512,10 @@ class RigidBodyLevel:
             # Born bodies are reported while they keep their features in view, and while level 3
             # carries them along their joint: it then keeps predicting them. A body measured
             # along its joint is observed (its joint value is measured; off the joint its pose
-            # is the prediction's, with the prediction's covariance).
-            observed = b.measured and (len(b.members) >= b.keep_minimum(self.config)
+            # is the prediction's, with the prediction's covariance). A body of unknown joint
+            # below min_features is observed too while keep_features measure it, until it is
+            # retired (retire_after_frames): level 3 can then learn the joint that keeps it.
+            observed = b.measured and (len(b.members) >= self.config.keep_features
                                        or b.along_joint)
             if not observed and not b.articulated:
                 continue

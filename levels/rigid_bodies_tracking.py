@@ -46,11 +46,6 @@ class Body:
     """The unit twist (6,) in camera0 of its joint with the static body, as level 3 last gave it:
     where to look for the part when it comes back."""
 
-    def keep_minimum(self, config: RigidBodiesConfig) -> int:
-        """The features in view that keep the body measured: ``keep_features`` for a body whose
-        joint is known (its one degree of freedom needs few), else ``min_features`` (a body of
-        unknown motion that dwindles is more likely a spurious one than a part turning away)."""
-        return config.keep_features if self.articulated else config.min_features
     seen: tuple[int, np.ndarray] | None = None
     """The last frame at which features supported the body, and its pose then."""
     segment: int = 0

@@ -316,7 +316,10 @@ class RigidBodiesConfig:
     retire_after_frames: int = 10
     """A body of unknown joint below ``min_features`` in view for this many consecutive frames is
     retired, its features freed (a body with a known joint: ``coast_frames``); it may come back
-    where it was last seen (a segment on its surface)."""
+    where it was last seen (a segment on its surface). Until then it is reported while it is
+    measured from at least ``keep_features``, so that the joint level can learn its joint
+    (which keeps it): a newborn part whose weak corners level 1 drops right after its birth
+    would otherwise go unseen by the joint level and be retired."""
     coast_frames: int = 30
     """A body whose joint the joint level knows and of which no feature is in view is coasted
     along that joint for up to this many frames before it is retired: a part hidden
