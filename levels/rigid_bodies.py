@@ -11,10 +11,12 @@ Every frame (``correct``):
    highest likelihood) is corrected by an iterated EKF. When the corrected error exceeds
    ``ransac_error_m`` or too few inliers remain, RANSAC over 3-point fits re-estimates the pose and
    the filter is reset with inflated covariance. The supporting set is re-derived. A body is born
-   with ``min_features`` and measured while that many of its features are in view, or
-   ``keep_features`` once level 3 knows its joint (prismatic or revolute); below that it is
-   coasted -- along its joint when level 3 predicts it, else at constant velocity -- and retired
-   after ``retire_after_frames`` frames (``coast_frames`` for a body with a known joint).
+   with ``min_features``; once level 3 knows its joint (prismatic or revolute), features in view
+   that cannot fix its pose (fewer than ``keep_features``, or on a line) correct it along its
+   joint only. With none in view it is coasted -- along its joint when level 3 predicts it, else
+   at constant velocity. A body of unknown joint below ``min_features`` is retired after
+   ``retire_after_frames`` frames (reported meanwhile while ``keep_features`` of its features
+   fit it), a body with a known joint after ``coast_frames`` frames without features.
 4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
 5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
    segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
@@ -513,10 +515,13 @@ class RigidBodyLevel:
             # carries them along their joint: it then keeps predicting them. A body measured
             # along its joint is observed (its joint value is measured; off the joint its pose
             # is the prediction's, with the prediction's covariance). A body of unknown joint
-            # below min_features is observed too while keep_features measure it, until it is
-            # retired (retire_after_frames): level 3 can then learn the joint that keeps it.
-            observed = b.measured and (len(b.members) >= self.config.keep_features
-                                       or b.along_joint)
+            # below min_features is observed too while keep_features measure it and a majority
+            # of its members fit its correction, until it is retired (retire_after_frames):
+            # level 3 can then learn the joint that keeps it.
+            n = len(b.members)
+            observed = b.measured and (
+                n >= self.config.min_features or b.along_joint
+                or (n >= self.config.keep_features and (b.articulated or b.supported)))
             if not observed and not b.articulated:
                 continue
             surface = np.concatenate([b.members.points_b, b.surface])

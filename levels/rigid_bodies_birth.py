@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
-from omip_py.levels.rigid_bodies_tracks import FeatureHistory
+from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid, rotation_std_deg
@@ -204,8 +204,8 @@ def _births_in_segment(
             continue
         # Features detected on the part during the window (where it was seen moving) have not
         # tracked it from w0; those near the group, tracked for ``assign_window`` frames and
-        # moved beyond their inlier distance, are tested against its trajectory as joining
-        # features would be, and count towards the body.
+        # moved beyond their inlier distance, join the newborn when they pass the test a free
+        # feature passes to join a body (``_follows``), and count towards it.
         young = _young_near(np.flatnonzero(remaining & ~present_all[w0]), pts, present_all, w0,
                             pts[-1, inl], config)
         both = np.concatenate([inl, young])
@@ -213,7 +213,7 @@ def _births_in_segment(
             ids[both], frames, pts[:, both], present_all[:, both], w0, stamps, config, rng,
             np.concatenate([_inlier_distance(covs[w0, inl] + covs[-1, inl], config),
                             _inlier_distance(2.0 * covs[-1, young], config)]),
-            anchors=len(inl),
+            anchors=len(inl), covs=covs[:, both],
         )
         if birth is not None:
             remaining[young[np.isin(ids[young], birth.ids)]] = False
@@ -349,6 +349,7 @@ def _trajectory(
     rng: np.random.Generator,
     inlier_m: np.ndarray | None = None,
     anchors: int | None = None,
+    covs: np.ndarray | None = None,
 ) -> Birth | None:
     """Fit the pose at every frame of the window from ``w0`` and drop the features inconsistent
     with it as a body's tracking would free them: off the motion (further than ``inlier_m``
@@ -361,26 +362,34 @@ def _trajectory(
     frame of the trajectory, before which the body is taken to be at rest.
 
     The first ``anchors`` features (default all) are tracked at ``w0``; the others, detected
-    later in the window, get their body coordinates from the anchors' poses and then take part
-    like them."""
+    later in the window, must follow the anchors' poses as a free feature must follow a body to
+    join it (``_follows``, on their covariances ``covs`` (W, K, 3, 3)), get their body
+    coordinates from those poses, and then take part like the anchors. The first poses are
+    trimmed fits, so that features off the motion in a frame do not bend it there."""
     W = len(frames) - w0
     p_w, pr_w = pts[w0:], present[w0:]
-    limit = config.ransac_threshold_m if inlier_m is None else inlier_m
+    limit = np.broadcast_to(config.ransac_threshold_m if inlier_m is None else inlier_m,
+                            (len(ids),))
     good = np.ones(len(ids), bool)
     agree = pr_w.copy()
     placed = np.arange(len(ids)) < (len(ids) if anchors is None else anchors)
     points_b = np.where(placed[:, None], p_w[0], 0.0)  # body coordinates: positions at w0 first
     poses = np.tile(np.eye(4), (W, 1, 1))
-    for _ in range(3):
+    for it in range(3):
         for w in range(W):
             m = good & agree[w] & placed
-            if m.sum() >= 3:
+            if m.sum() < 3:
+                poses[w] = poses[w - 1] if w else poses[w]
+            elif it == 0:
+                poses[w] = _trimmed_fit(points_b[m], p_w[w, m], limit[m])
+            else:
                 poses[w] = kabsch(points_b[m], p_w[w, m])
-            elif w:
-                poses[w] = poses[w - 1]
         if not placed.all():
+            late = np.flatnonzero(~placed)
+            if covs is not None:
+                good[late] &= _follows(poses, p_w[:, late], pr_w[:, late], covs[w0:, late],
+                                       config)
             q = np.einsum("wji,wmj->wmi", poses[:, :3, :3], p_w - poses[:, None, :3, 3])
-            late = ~placed
             points_b[late] = np.nanmean(np.where(pr_w[:, late, None], q[:, late], np.nan), axis=0)
             placed[:] = True
         pred = np.einsum("wij,mj->wmi", poses[:, :3, :3], points_b) + poses[:, None, :3, 3]
@@ -395,6 +404,10 @@ def _trajectory(
         seen: np.ndarray = np.any(agree, axis=0)
         points_b = np.where(seen[:, None], np.nanmean(np.where(seen[None, :, None], q, 0.0),
                                                       axis=0), points_b)
+    for w in range(W):  # the poses of the features and coordinates kept
+        m = good & agree[w]
+        if m.sum() >= 3:
+            poses[w] = kabsch(points_b[m], p_w[w, m])
     # re-base: the body frame is camera0 at the window's first frame
     T0 = poses[0]
     points_b = se3.transform_points(T0, points_b[good])
@@ -411,6 +424,44 @@ def _trajectory(
     dt = stamps[frames[-1]] - stamps[frames[-1 - m]]
     twist = se3.log(se3.inverse(poses[-1 - m]) @ poses[-1]) / dt if dt > 0 else np.zeros(6)
     return Birth(ids[good], points_b, frames, poses, twist)
+
+
+def _follows(poses: np.ndarray, pts: np.ndarray, present: np.ndarray, covs: np.ndarray,
+             config: RigidBodiesConfig) -> np.ndarray:
+    """Mask (L,) of the features whose tracks (W, L, 3), over their run to the last frame (at
+    most ``assign_max_window`` frames), the poses (W, 4, 4) explain as a free feature's track must
+    be explained to join a body: the track chi-square within its gate, and staying put
+    ``assign_margin`` times worse (``rigid_bodies_membership.explaining_body``)."""
+    out = np.zeros(pts.shape[1], bool)
+    for j in range(pts.shape[1]):
+        n = min(int(_trailing_run(present[:, j])), config.assign_max_window)
+        if n < 2:
+            continue
+        rows = np.arange(len(poses) - n, len(poses))
+        P, C = pts[rows, j][:, None], covs[rows, j][:, None]
+        moving = track_chi2(poses[rows], P, C, config.feature_model_std_m)[0]
+        still = track_chi2(np.tile(np.eye(4), (n, 1, 1)), P, C, config.feature_model_std_m)[0]
+        out[j] = (moving < assign_gate(n, config.assign_confidence)
+                  and still > config.assign_margin * moving)
+    return out
+
+
+def _trimmed_fit(P: np.ndarray, Q: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """The rigid motion (4, 4) from P (N, 3) to Q (N, 3), refitted three times without the points
+    further than their ``limit`` (N,) from it (deterministic: no random draw)."""
+    T = kabsch(P, Q)
+    for _ in range(3):
+        keep = np.linalg.norm(Q - se3.transform_points(T, P), axis=1) <= limit
+        if keep.sum() < 3 or keep.all():
+            break
+        T = kabsch(P[keep], Q[keep])
+    return T
+
+
+def _trailing_run(flags: np.ndarray) -> int:
+    """Number of consecutive True at the end of ``flags`` (W,)."""
+    off = np.flatnonzero(~flags)
+    return len(flags) if len(off) == 0 else len(flags) - 1 - int(off[-1])
 
 
 def _longest_run(flags: np.ndarray) -> np.ndarray:

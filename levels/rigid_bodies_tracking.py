@@ -55,6 +55,9 @@ class Body:
     a constant offset that the joint level's refinement frees per segment."""
     last_free_frame: int = -1
     """The last frame whose pose its features measured freely (six degrees of freedom)."""
+    supported: bool = True
+    """Whether its last free correction held the inliers it needs (all of ``min_features``, or a
+    majority of fewer members and at least ``keep_features``), by its filter or by RANSAC."""
     along_joint: bool = False
     """Whether its last correction measured it along its joint only, from features in view too
     few to fix its pose (``keep_features``)."""
@@ -155,6 +158,7 @@ def correct_body(
             est = BodyEstimate(fit.T, body.est.twist.copy(), reset_covariance(centre, c))
             inl = fit.inliers
             body.fallbacks += 1
+    body.supported = int(np.count_nonzero(inl)) >= need
     body.est, body.winner = est, name
     body.seen = (k, est.pose)
     body.last_free_frame = k

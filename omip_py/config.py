@@ -273,7 +273,8 @@ class RigidBodiesConfig:
     prediction that its features fit). A part whose face turns away (a door dropping open, a lid
     lifted past vertical) loses most of its features before new ones on its other faces join it.
     Such a body is retired only once none of its features is in view (``coast_frames``); any
-    other body below ``min_features``, after ``retire_after_frames``."""
+    other body below ``min_features``, after ``retire_after_frames``, and it is reported until
+    then while at least this many of its features follow it."""
     ransac_error_m: float = 0.02
     """Mean corrected feature error above which the RANSAC fallback re-estimates the motion."""
     seed: int = 0

@@ -146,21 +146,22 @@ def _part_and_glitches(seed: int, n: int = 17, frames: int = 30):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_features_off_the_motion_for_two_frames_still_found_the_body(seed):
-    """A feature whose depth lands on a border for a frame or two (2.5 cm off) stays in the
-    newborn body, as its tracking would keep it; those frames do not bend the trajectory."""
+    """Features whose depth lands on a border for two frames (3 cm off) stay in the newborn body,
+    as its tracking would keep them, and those frames do not bend its trajectory."""
     config = RigidBodiesConfig()
     points, frames, pts, covs = _part_and_glitches(seed)
-    truth = pts.copy()
-    for i, w in ((0, 10), (5, 17), (9, 24)):  # three of the 17 features, two frames each
-        pts[w:w + 2, i, 2] += 0.025
+    truth = _segment_tracks(points, seed, len(frames), noise=0.0)[1]
+    glitched = [0, 3, 5, 9, 12]
+    pts[14:16, glitched, 2] += 0.03  # five of the 17 features, in the same two frames
     births = _births_in_segment(np.arange(len(points)), frames, pts, covs,
                                 {f: f / 30.0 for f in frames}, config, np.random.default_rng(0))
     assert len(births) == 1, "17 features moving as one: a body"
     birth = births[0]
-    assert {0, 5, 9} <= set(birth.ids.tolist()), "the features off for two frames stay"
-    end = se3.transform_points(birth.poses[-1], birth.points_b)
-    err = np.linalg.norm(end - truth[-1, birth.ids], axis=1)
-    assert np.median(err) < 0.003, f"trajectory off by {1e3 * np.median(err):.1f} mm"
+    assert set(glitched) <= set(birth.ids.tolist()), "the features off for two frames stay"
+    for f in (14, 15, len(frames) - 1):
+        T = birth.poses[birth.frames.index(f)]
+        err = np.linalg.norm(se3.transform_points(T, birth.points_b) - truth[f, birth.ids], axis=1)
+        assert np.median(err) < 0.002, f"frame {f}: trajectory off by {1e3 * np.median(err):.1f} mm"
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -168,7 +169,7 @@ def test_features_detected_during_the_motion_count_towards_the_body(seed):
     """20 features tracked from the start, 6 of which leave the motion for five frames (more than
     a body's tracking forgives), and 4 detected on the part during the motion (tracked 10
     frames): the 18 that follow it found the body. A feature of the static surface next to the
-    part, detected as late, does not join it."""
+    part, detected as late, and one sliding along its edge do not join it."""
     config = RigidBodiesConfig()
     points, frames, pts, covs = _part_and_glitches(seed, n=24)
     pts[10:15, :6, 2] += 0.025
@@ -177,10 +178,15 @@ def test_features_detected_during_the_motion_count_towards_the_body(seed):
     still_track = np.repeat(still[None], len(frames), axis=0)
     still_track += np.random.default_rng(seed).normal(0.0, 0.002, still_track.shape)
     still_track[:20] = np.nan
-    pts = np.concatenate([pts, still_track], axis=1)
-    covs = np.concatenate([covs, covs[:, :1]], axis=1)
+    # and one detected on the part's edge 6 frames before the end, sliding along it 1 cm a frame
+    slide = np.clip(np.arange(len(frames)) - 24, 0, None) * 0.01
+    slider = pts[:, 19:20].copy() + slide[:, None, None] * [0.0, 1.0, 0.0]
+    slider[:24] = np.nan
+    pts = np.concatenate([pts, still_track, slider], axis=1)
+    covs = np.concatenate([covs, covs[:, :2]], axis=1)
     births = _births_in_segment(np.arange(pts.shape[1]), frames, pts, covs,
                                 {f: f / 30.0 for f in frames}, config, np.random.default_rng(0))
     assert len(births) == 1, "14 of the first features and the 4 late ones follow the part"
     assert set(births[0].ids.tolist()) >= set(range(20, 24))
-    assert 24 not in births[0].ids.tolist()
+    assert 24 not in births[0].ids.tolist(), "the static point does not join"
+    assert 25 not in births[0].ids.tolist(), "the sliding point does not join"
