@@ -11,7 +11,12 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from omip_py.config import RigidBodiesConfig
-from omip_py.levels.rigid_bodies_tracks import FeatureHistory, assign_gate, track_chi2
+from omip_py.levels.rigid_bodies_tracks import (
+    FeatureHistory,
+    assign_gate,
+    track_chi2,
+    trailing_runs,
+)
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
 from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid, rotation_std_deg
@@ -379,7 +384,8 @@ def _trajectory(
         for w in range(W):
             m = good & agree[w] & placed
             if m.sum() < 3:
-                poses[w] = poses[w - 1] if w else poses[w]
+                if w:
+                    poses[w] = poses[w - 1]
             elif it == 0:
                 poses[w] = _trimmed_fit(points_b[m], p_w[w, m], limit[m])
             else:
@@ -433,8 +439,9 @@ def _follows(poses: np.ndarray, pts: np.ndarray, present: np.ndarray, covs: np.n
     be explained to join a body: the track chi-square within its gate, and staying put
     ``assign_margin`` times worse (``rigid_bodies_membership.explaining_body``)."""
     out = np.zeros(pts.shape[1], bool)
+    runs = np.minimum(trailing_runs(present), config.assign_max_window)
     for j in range(pts.shape[1]):
-        n = min(int(_trailing_run(present[:, j])), config.assign_max_window)
+        n = int(runs[j])
         if n < 2:
             continue
         rows = np.arange(len(poses) - n, len(poses))
@@ -456,12 +463,6 @@ def _trimmed_fit(P: np.ndarray, Q: np.ndarray, limit: np.ndarray) -> np.ndarray:
             break
         T = kabsch(P[keep], Q[keep])
     return T
-
-
-def _trailing_run(flags: np.ndarray) -> int:
-    """Number of consecutive True at the end of ``flags`` (W,)."""
-    off = np.flatnonzero(~flags)
-    return len(flags) if len(off) == 0 else len(flags) - 1 - int(off[-1])
 
 
 def _longest_run(flags: np.ndarray) -> np.ndarray:

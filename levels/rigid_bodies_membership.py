@@ -19,6 +19,7 @@ from omip_py.levels.rigid_bodies_tracks import (
     assign_gate,
     information,
     track_chi2,
+    trailing_runs,
     window_chi2,
 )
 from omip_py.models import se3
@@ -84,11 +85,6 @@ class Members:
         self.misses = np.where(inliers, 0, self.misses + 1)
 
 
-def _runs(present: np.ndarray) -> np.ndarray:
-    """Consecutive frames (M,) up to the last in which each feature was seen (present (W, M))."""
-    return np.argmin(np.vstack([present[::-1], np.zeros((1, present.shape[1]), bool)]), axis=0)
-
-
 def assign_free(
     free: np.ndarray,
     static: Members,
@@ -101,7 +97,7 @@ def assign_free(
     if len(free) == 0 or len(history.frames) < config.assign_window:
         return
     frames, pts, covs = history.tracks(free)
-    run = _runs(~np.isnan(pts[..., 0]))
+    run = trailing_runs(~np.isnan(pts[..., 0]))
     owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config, static)
     for body_id in sorted({int(o) for o in owner if o >= 0}):
         sel = owner == body_id
@@ -305,7 +301,7 @@ def review_members(
     owner = np.concatenate([np.full(len(b.members), b.id) for b in bodies])
     # no window is longer than assign_max_window frames: the older ones are not gathered
     frames, pts, covs = history.tracks(ids, last=config.assign_max_window)
-    run = _runs(~np.isnan(pts[..., 0]))
+    run = trailing_runs(~np.isnan(pts[..., 0]))
     ids_of, ratio = track_ratios(bodies, ids, frames, pts, covs, run, config)
     own = ratio[np.searchsorted(ids_of, owner), np.arange(len(ids))]
     # Only another moving body can claim a member: a part that has stopped is explained by
@@ -423,7 +419,7 @@ def join_along_joint(
     if len(free) < c.keep_features or len(history.frames) < L or len(shape) < c.keep_features:
         return none
     frames, pts, covs = history.tracks(free)
-    run = _runs(~np.isnan(pts[..., 0]))
+    run = trailing_runs(~np.isnan(pts[..., 0]))
     ids, p, S = free[run >= L], pts[-L:, run >= L], covs[-L:, run >= L]
     d = p[-1] - p[0]
     moved = np.einsum("mi,mi->m", d, np.linalg.solve(S[-1] + S[0], d[..., None])[..., 0])

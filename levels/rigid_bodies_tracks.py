@@ -134,6 +134,11 @@ class FeatureHistory:
         return frames_held, pts, covs
 
 
+def trailing_runs(present: np.ndarray) -> np.ndarray:
+    """Consecutive frames (M,) up to the last in which each feature was seen (present (W, M))."""
+    return np.argmin(np.vstack([present[::-1], np.zeros((1, present.shape[1]), bool)]), axis=0)
+
+
 @functools.lru_cache(maxsize=256)
 def assign_gate(window: int, confidence: float) -> float:
     """Chi-square gate of a track of ``window`` frames explained by a rigid body (3(W-1) dof)."""
