@@ -76,6 +76,7 @@ from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
+from omip_py.models.rigid_fit import kabsch, trimmed_kabsch
 from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
@@ -151,6 +152,10 @@ class RigidBodyLevel:
         self._cam_known = False
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._freed_from: dict[int, tuple[int, int]] = {}
+        # Where the features that left the static body were at rest (camera0), and the frame
+        # they left it: a body founded after its part moved starts from its rest pose.
+        self._rest: dict[int, tuple[np.ndarray, int]] = {}
+        self._static_before = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64))
         se3.warm_up()
         body_ekf.warm_up()
         warm_up_tracks()
@@ -208,6 +213,7 @@ class RigidBodyLevel:
             self._assign_free(k, ids, prediction)
             self._segment_and_birth(k, ids, z, C)
 
+        self._note_rest(k)
         self._frame, self._stamp = k, stamp
         self._cameras = (self._cameras + [(stamp, T_cam)])[-2:]
         self._last = (ids, z, C)
@@ -221,6 +227,9 @@ class RigidBodyLevel:
         if len(self._freed_from) > len(ids):
             alive = set(ids.tolist())
             self._freed_from = {i: v for i, v in self._freed_from.items() if i in alive}
+        if len(self._rest) > len(ids):
+            alive = set(ids.tolist())
+            self._rest = {i: v for i, v in self._rest.items() if i in alive}
 
     def _camera_pose(
         self,
@@ -285,6 +294,69 @@ class RigidBodyLevel:
         frame = -1 if self._frame is None else self._frame + 1
         for i in ids.tolist():
             self._freed_from[int(i)] = (body_id, frame)
+
+    def _note_rest(self, k: int) -> None:
+        """Remember where the features that left the static body in this frame were at rest:
+        their static-body coordinates, once fixed (``body_coordinate_memory`` observations)."""
+        ids, points, nobs = self._static_before
+        s = self._static
+        gone = ~isin_ids(ids, s.ids) & (nobs >= self.config.body_coordinate_memory)
+        for i, p in zip(ids[gone].tolist(), points[gone], strict=True):
+            self._rest[int(i)] = (p, k)
+        self._static_before = (s.ids, s.points_b, s.nobs)
+
+    def _rest_points(self, ids: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rest positions (K, 3) in camera0 of features, the frame each left the static body
+        (``k`` for those still in it) and whether it is known (K,)."""
+        s = self._static
+        pts, left, known = np.zeros((len(ids), 3)), np.full(len(ids), k), np.zeros(len(ids), bool)
+        rows = {int(i): r for r, i in enumerate(s.ids.tolist())}
+        memory = self.config.body_coordinate_memory
+        for n, i in enumerate(ids.tolist()):
+            r = rows.get(int(i))
+            if r is not None:
+                if s.nobs[r] >= memory:
+                    pts[n], known[n] = s.points_b[r], True
+            elif int(i) in self._rest:
+                pts[n], left[n] = self._rest[int(i)]
+                known[n] = True
+        return pts, left, known
+
+    def _rest_anchor(
+        self, ids: np.ndarray, points_b: np.ndarray, first: int, k: int
+    ) -> tuple[np.ndarray, int] | None:
+        """The motion A (4, 4) from a newborn's rest pose to its pose at its first frame
+        (``first``), and the frame at which it is taken at rest; None when its features' rest
+        positions do not tell it.
+
+        The features of a segment were, before they moved, members of the static body, whose
+        coordinates are where they were at rest. When enough of them agree on one rigid motion
+        from there to their body coordinates (``points_b`` (K, 3), camera0 at ``first``), and
+        that motion is above the fit's noise, the part had moved before the birth's window
+        began (a segmentation that took its time, a history that did not reach back to the
+        onset): the body then starts at rest, and its joint value counts that motion.
+        """
+        c = self.config
+        if first <= 0:
+            return None
+        rest, left, known = self._rest_points(ids, k)
+        need = max(c.keep_features, 3)
+        if known.sum() < need:
+            return None
+        P, Q, left = rest[known], points_b[known], left[known]
+        limit = np.full(len(P), c.ransac_threshold_m)
+        A = trimmed_kabsch(P, Q, limit)
+        inl = np.linalg.norm(Q - se3.transform_points(A, P), axis=1) <= limit
+        if inl.sum() < need or inl.mean() < 0.5:
+            return None
+        A = kabsch(P[inl], Q[inl])
+        moved = np.linalg.norm(se3.transform_points(A, P[inl]) - P[inl], axis=1)
+        if float(np.median(moved)) <= c.ransac_threshold_m:
+            return None
+        # At rest until the first of them left the static body, at most a history before the
+        # window (the rest pose is the same at any frame before the onset).
+        rest_frame = max(int(left[inl].min()) - 1, first - c.history_frames, 0)
+        return A, min(rest_frame, first - 1)
 
     def _retire(self) -> None:
         keep = []
@@ -382,6 +454,16 @@ class RigidBodyLevel:
             poses.update({f: T for f, T in carrier.poses.items() if f < birth.first_frame})
             first = carrier.first_frame
         back = None if carrier is not None else self._returning(points_b, birth.first_frame)
+        tracked_from = -1
+        if carrier is None and back is None:
+            anchor = self._rest_anchor(ids, points_b, birth.first_frame, k)
+            if anchor is not None:
+                A, first = anchor
+                points_b = se3.transform_points(se3.inverse(A), points_b)
+                poses = {f: T @ A for f, T in poses.items()}
+                poses[first] = np.eye(4)
+                twist = se3.adjoint(se3.inverse(A)) @ twist
+                tracked_from = birth.first_frame
         if back is not None:
             # A retired body's part back in view, where the body was last seen (or along its
             # joint from there): it is the same body, and the motion it made before it was lost
@@ -414,6 +496,7 @@ class RigidBodyLevel:
             members=Members(),
             poses=poses,
             last_free_frame=int(birth.frames[-1]),
+            tracked_from=tracked_from,
         )
         body.add_members(ids, points_b)
         self._next_id += 1

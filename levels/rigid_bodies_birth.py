@@ -19,7 +19,13 @@ from omip_py.levels.rigid_bodies_tracks import (
 )
 from omip_py.levels.segmentation.base import Segmentation
 from omip_py.models import se3
-from omip_py.models.rigid_fit import RansacResult, kabsch, ransac_rigid, rotation_std_deg
+from omip_py.models.rigid_fit import (
+    RansacResult,
+    kabsch,
+    ransac_rigid,
+    rotation_std_deg,
+    trimmed_kabsch,
+)
 from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["Birth", "find_births", "largest_group", "link_distance"]
@@ -387,7 +393,7 @@ def _trajectory(
                 if w:
                     poses[w] = poses[w - 1]
             elif it == 0:
-                poses[w] = _trimmed_fit(points_b[m], p_w[w, m], limit[m])
+                poses[w] = trimmed_kabsch(points_b[m], p_w[w, m], limit[m])
             else:
                 poses[w] = kabsch(points_b[m], p_w[w, m])
         if not placed.all():
@@ -451,18 +457,6 @@ def _follows(poses: np.ndarray, pts: np.ndarray, present: np.ndarray, covs: np.n
         out[j] = (moving < assign_gate(n, config.assign_confidence)
                   and still > config.assign_margin * moving)
     return out
-
-
-def _trimmed_fit(P: np.ndarray, Q: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """The rigid motion (4, 4) from P (N, 3) to Q (N, 3), refitted three times without the points
-    further than their ``limit`` (N,) from it (deterministic: no random draw)."""
-    T = kabsch(P, Q)
-    for _ in range(3):
-        keep = np.linalg.norm(Q - se3.transform_points(T, P), axis=1) <= limit
-        if keep.sum() < 3 or keep.all():
-            break
-        T = kabsch(P[keep], Q[keep])
-    return T
 
 
 def _longest_run(flags: np.ndarray) -> np.ndarray:

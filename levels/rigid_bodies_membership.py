@@ -259,7 +259,7 @@ def track_ratios(
     """
     c = config
     candidates: list[tuple[int, int]] = [(STATIC_BODY, -(10**9))]
-    candidates += [(b.id, b.first_frame) for b in bodies]
+    candidates += [(b.id, max(b.first_frame, b.tracked_from)) for b in bodies]
     by_id = {b.id: b for b in bodies}
     ratio = np.full((len(candidates), len(ids)), np.inf)
     info: np.ndarray | None = None

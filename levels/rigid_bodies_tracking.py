@@ -65,6 +65,10 @@ class Body:
     """Whether its last correction measured it at all (freely or along its joint; a newborn is,
     by its trajectory): False while it is coasted, or while none of its features in view fits its
     joint's motion."""
+    tracked_from: int = -1
+    """The first frame of its tracked trajectory when that is later than ``first_frame``: a body
+    founded after its part moved starts at rest at ``first_frame`` (its pose the identity), and
+    its pose between the two is unknown; it is taken at rest there too."""
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Body-frame coordinates of features it has held (the latest ``SURFACE_POINTS``): where to
     recognise the part when it comes back after its retirement."""
@@ -81,9 +85,9 @@ class Body:
         return self.pose_at(frame)
 
     def pose_at(self, frame: int) -> np.ndarray:
-        """The pose T_c0_b (4, 4) at a frame: the identity before the body's first frame, the
-        current estimate where no pose is held."""
-        if frame < self.first_frame:
+        """The pose T_c0_b (4, 4) at a frame: the identity before the body's tracked trajectory
+        (its rest pose), the current estimate where no pose is held."""
+        if frame < self.first_frame or frame < self.tracked_from:
             return np.eye(4)
         return self.poses.get(frame, self.est.pose)
 

@@ -13,8 +13,9 @@ import numpy as np
 from omip_py.compiled import compiled
 
 __all__ = [
-    "kabsch", "kabsch_batch", "RansacResult", "ransac_rigid", "rotations_from_cross_covariance",
-    "skip_ransac_draws", "consensus", "refine_consensus", "weighted_kabsch", "rotation_std_deg",
+    "kabsch", "kabsch_batch", "trimmed_kabsch", "RansacResult", "ransac_rigid",
+    "rotations_from_cross_covariance", "skip_ransac_draws", "consensus", "refine_consensus",
+    "weighted_kabsch", "rotation_std_deg",
 ]
 
 
@@ -34,6 +35,18 @@ def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> n
     w = np.ones(len(P)) if weights is None else np.ascontiguousarray(weights, dtype=float)
     T = np.empty((4, 4))
     weighted_kabsch(P, Q, w, T)
+    return T
+
+
+def trimmed_kabsch(P: np.ndarray, Q: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """The rigid motion (4, 4) from P (N, 3) to Q (N, 3), refitted three times without the points
+    further than their ``limit`` (N,) from it (deterministic: no random draw)."""
+    T = kabsch(P, Q)
+    for _ in range(3):
+        keep = np.linalg.norm(Q - (P @ T[:3, :3].T + T[:3, 3]), axis=1) <= limit
+        if keep.sum() < 3 or keep.all():
+            break
+        T = kabsch(P[keep], Q[keep])
     return T
 
 
