@@ -117,6 +117,7 @@ def estimate_camera_pose(
     predicted: np.ndarray | None = None,
     predicted_share: float = 1.0,
     view: DepthView | None = None,
+    weights: np.ndarray | None = None,
 ) -> RansacResult | None:
     """``T_c0_ck`` from static features known in camera0 and measured in camera k.
 
@@ -149,6 +150,8 @@ def estimate_camera_pose(
             not depend on it); above 1, RANSAC always runs.
         view: the frame's depth, with which the view's cells that hold no feature count in
             each feature's share of the view too (``coverage_weights``); or None.
+        weights: the features' shares of the view (N,) when the caller has them already
+            (``coverage_weights`` of these points, cell and view); None computes them.
 
     Returns:
         The fit (``T`` is ``T_c0_ck``) or None when the static features do not determine it.
@@ -158,7 +161,10 @@ def estimate_camera_pose(
     S = covs_ck + np.eye(3) * model_std_m**2
     std = np.sqrt(largest_eigenvalues(S))
     scale = np.minimum(std, threshold)
-    prior = coverage_weights(points_ck, coverage_cell, view) if coverage_cell > 0 else None
+    prior = None
+    if coverage_cell > 0:
+        prior = (coverage_weights(points_ck, coverage_cell, view) if weights is None
+                 else np.asarray(weights, dtype=float))
     gate = np.sqrt(gate_chi2) * scale
     fit = None
     if predicted is not None and predicted_share <= 1.0:

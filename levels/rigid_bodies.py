@@ -47,6 +47,8 @@ from omip_py.estimator import (
     FeaturePrediction,
     FeatureSet,
 )
+from omip_py.levels.camera_depth import DepthReference, make_reference, refine_camera
+from omip_py.levels.camera_depth import warm_up as warm_up_depth
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
 from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
@@ -88,6 +90,10 @@ def _stream(seed: int, *key: int) -> np.random.SeedSequence:
     """The random stream ``key`` of the level, independent of every other key for one seed."""
     return np.random.SeedSequence(seed, spawn_key=key)
 
+
+_CAMERA_PRIOR = np.diag([1.0 / 0.02**2] * 3 + [1.0 / 0.02**2] * 3)
+"""Information of an extrapolated camera pose refined on depth alone (0.02 rad, 0.02 m): it holds
+the directions the depth leaves free (a shift along a bare wall)."""
 
 class _FrameRows:
     """The rows of a frame's features (ids (N,), unique) by id."""
@@ -156,10 +162,12 @@ class RigidBodyLevel:
         # they left it: a body founded after its part moved starts from its rest pose.
         self._rest: dict[int, tuple[np.ndarray, int]] = {}
         self._static_before = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64))
+        self._depth_ref: DepthReference | None = None
         se3.warm_up()
         body_ekf.warm_up()
         warm_up_tracks()
         warm_up_camera()
+        warm_up_depth()
 
     # -----------------------------------------------------------------------------------------
     # correct
@@ -244,18 +252,33 @@ class RigidBodyLevel:
         if T_c0_ck is not None:
             self._cam_known = True
             return np.asarray(T_c0_ck, dtype=float), True
-        if self.static_camera or self._frame is None:
+        if self.static_camera:
+            return np.eye(4), True
+        c = self.config
+        depth = view if c.camera_depth else None
+        if self._frame is None:
+            if depth is not None:
+                self._depth_ref = make_reference(depth, np.eye(4), c)
             return np.eye(4), True
         rows = row.of(self._static.ids)
-        return fit_camera_pose(
-            self._static,
-            np.asarray(features.points, dtype=float)[rows],
-            np.asarray(features.covariances, dtype=float)[rows],
-            extrapolated_camera(self._cameras, dt),
-            self._camera_rng,
-            self.config,
-            view,
+        points = np.asarray(features.points, dtype=float)[rows]
+        covs = np.asarray(features.covariances, dtype=float)[rows]
+        T, measured, inliers, weights = fit_camera_pose(
+            self._static, points, covs, extrapolated_camera(self._cameras, dt),
+            self._camera_rng, c, view,
         )
+        if depth is None or self._depth_ref is None:
+            return T, measured
+        if measured:
+            static = (points[inliers], self._static.points_b[inliers], covs[inliers],
+                      weights[inliers])
+            T, share = refine_camera(self._depth_ref, depth, T, c, static)
+        else:
+            # the extrapolated pose holds what the depth leaves free
+            T, share = refine_camera(self._depth_ref, depth, T, c, prior_info=_CAMERA_PRIOR)
+        if share < c.camera_depth_keyframe_share:
+            self._depth_ref = make_reference(depth, T, c)
+        return T, measured
 
     def _correct_static(
         self, row: _FrameRows, z: np.ndarray, C: np.ndarray, off: np.ndarray

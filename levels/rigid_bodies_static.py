@@ -7,7 +7,11 @@ import numpy as np
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.estimator import DepthView
-from omip_py.levels.camera_motion import estimate_camera_pose, extrapolate_pose
+from omip_py.levels.camera_motion import (
+    coverage_weights,
+    estimate_camera_pose,
+    extrapolate_pose,
+)
 from omip_py.levels.rigid_bodies_membership import Members
 
 __all__ = ["correct_static", "extrapolated_camera", "fit_camera_pose"]
@@ -21,9 +25,10 @@ def fit_camera_pose(
     rng: np.random.Generator,
     config: RigidBodiesConfig,
     view: DepthView | None = None,
-) -> tuple[np.ndarray, bool]:
-    """The camera pose ``T_c0_ck`` (4, 4) by RANSAC over the static body's features, and
-    whether they determined it (else the pose is ``prior``).
+) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+    """The camera pose ``T_c0_ck`` (4, 4) by RANSAC over the static body's features, whether
+    they determined it (else the pose is ``prior``), its inliers (K,) bool and each feature's
+    weight in it (K,): its share of the view (``camera_coverage_cell``), or 1.
 
     Args:
         static: the static body's members (coordinates in camera0).
@@ -35,6 +40,9 @@ def fit_camera_pose(
         view: the frame's depth, which the share of the view is measured with (or None).
     """
     c = config
+    depth = view if c.camera_coverage_depth else None
+    weights = (coverage_weights(points_ck, c.camera_coverage_cell, depth)
+               if c.camera_coverage_cell > 0 and len(points_ck) else np.ones(len(points_ck)))
     fit = estimate_camera_pose(
         static.points_b,
         points_ck,
@@ -48,9 +56,12 @@ def fit_camera_pose(
         c.camera_coverage_cell,
         predicted=prior,
         predicted_share=c.camera_predicted_share,
-        view=view if c.camera_coverage_depth else None,
+        view=depth,
+        weights=weights if c.camera_coverage_cell > 0 else None,
     )
-    return (prior, False) if fit is None else (fit.T, True)
+    if fit is None:
+        return prior, False, np.zeros(len(points_ck), bool), weights
+    return fit.T, True, np.asarray(fit.inliers, bool), weights
 
 
 def extrapolated_camera(cameras: list[tuple[float, np.ndarray]], dt: float) -> np.ndarray:

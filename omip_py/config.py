@@ -391,7 +391,25 @@ class RigidBodiesConfig:
     no feature but sees a surface is counted for the occupied cell nearest to it in space, so
     that a few features on plain walls weigh as much of the view as the walls cover (a
     textured part in a bare room holds most features, not most of the view)."""
-
+    camera_depth: bool = True
+    """Refine the estimated camera pose on the depth image (``levels/camera_depth.py``): every
+    ``camera_depth_step``-th pixel aligned point to plane onto a reference depth image, with the
+    static features' residuals. The planes of bare walls and floors fix the camera's turn that
+    features crowded into one part of the view leave loose."""
+    camera_depth_step: int = 8
+    """Pixels between the depth samples of the camera's refinement (8: 80 x 60 at 640 x 480)."""
+    camera_depth_samples: float = 500.0
+    """The depth samples carry at most the information of this many independent ones (their
+    errors are correlated over a surface; about one in ten of 4,800 samples)."""
+    camera_depth_gate_sigmas: float = 3.0
+    """Tukey limit of a depth sample's distance to the reference's plane, in its noise (depth
+    noise plus ``feature_model_std_m``): samples on moving parts and disocclusions drop out."""
+    camera_depth_noise_coeff: float = 1.5e-3
+    """Depth noise of the camera's refinement: sigma_z = camera_depth_noise_coeff * z**2 (m), as
+    level 1's ``depth_noise_coeff``."""
+    camera_depth_keyframe_share: float = 0.5
+    """When fewer than this share of a frame's depth samples land on the reference and fit it
+    (the camera moved on, or a part moved across the view), the frame becomes the reference."""
 
 # ---------------------------------------------------------------------------------------------
 # AVPED segmentation (levels/segmentation/avped.py)
