@@ -30,8 +30,9 @@ from omip_py.models import se3
 
 __all__ = ["DepthReference", "make_reference", "refine_camera", "warm_up"]
 
-_ITERATIONS = 6
-"""Gauss-Newton iterations at most (from the feature fit, it converges in two or three)."""
+_ITERATIONS = 12
+"""Gauss-Newton iterations at most: from a feature fit near the truth it converges in three to
+five; from one that a moving part dragged 8 degrees off, in about ten."""
 _MIN_SAMPLES = 100
 """Fewer depth samples on the reference than this and the depth term is left out."""
 
@@ -116,6 +117,7 @@ def refine_camera(
     config: RigidBodiesConfig,
     features: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
     prior_info: np.ndarray | None = None,
+    alternatives: tuple[np.ndarray, ...] = (),
 ) -> tuple[np.ndarray, float]:
     """The camera pose ``T_c0_ck`` refined on the frame's depth, and the share of the frame's
     samples that landed on the reference and fit it.
@@ -131,6 +133,9 @@ def refine_camera(
             leaves it free: a pane sliding along its wall), or None.
         prior_info: information (6, 6) of the starting pose (tangent space, rotation first) that
             holds the directions neither term fixes, or None.
+        alternatives: other poses ``T_c0_ck`` to start from (the extrapolated one): the
+            refinement starts from the one, ``T_c0_ck`` included, on which most depth samples
+            fit (a feature fit dragged by a moving part starts it far off).
 
     Returns:
         The refined pose, and the share (0 when the depth term was left out: the pose is the
@@ -142,25 +147,31 @@ def refine_camera(
     if len(p) < _MIN_SAMPLES:
         return np.asarray(T_c0_ck, float), 0.0
     T_ref_c0 = se3.inverse(ref.T_c0_ref)
-    T = T_ref_c0 @ np.asarray(T_c0_ck, float)  # T_ref_ck, refined
-    Pf = Qf = Sf_inv = Wf = None
-    if features is not None and len(features[0]):
-        Pf = np.asarray(features[0], float)
-        Wf = np.asarray(features[3], float)
-        Wf = Wf / max(float(Wf.mean()), 1e-12)
-        Qf = se3.transform_points(T_ref_c0, np.asarray(features[1], float))
-        R = T[:3, :3]  # their covariances are in camera k
-        Sf = R @ np.asarray(features[2], float) @ R.T + np.eye(3) * c.feature_model_std_m**2
-        Sf_inv = np.linalg.inv(Sf)
     K = ref.intrinsics
-    share = 0.0
     H = np.zeros((6, 6))
     g = np.zeros(6)
-    for _ in range(_ITERATIONS):
-        used = _depth_terms(
+
+    def depth_terms(T: np.ndarray) -> int:
+        return _depth_terms(
             p, T, ref.points, ref.normals, ref.valid, K.fx, K.fy, K.cx, K.cy, ref.step,
             c.camera_depth_noise_coeff, c.feature_model_std_m, c.camera_depth_gate_sigmas, H, g,
         )
+
+    T = T_ref_c0 @ np.asarray(T_c0_ck, float)  # T_ref_ck, refined
+    if alternatives:
+        starts = [T] + [T_ref_c0 @ np.asarray(A, float) for A in alternatives]
+        T = max(starts, key=depth_terms)
+    static = None
+    if features is not None and len(features[0]):
+        Wf = np.asarray(features[3], float)
+        R = T[:3, :3]  # their covariances are in camera k
+        Sf = R @ np.asarray(features[2], float) @ R.T + np.eye(3) * c.feature_model_std_m**2
+        static = (np.asarray(features[0], float),
+                  se3.transform_points(T_ref_c0, np.asarray(features[1], float)),
+                  np.linalg.inv(Sf), Wf / max(float(Wf.mean()), 1e-12))
+    share = 0.0
+    for _ in range(_ITERATIONS):
+        used = depth_terms(T)
         share = used / len(p)
         if used >= _MIN_SAMPLES:
             scale = min(1.0, c.camera_depth_samples / used)
@@ -170,10 +181,10 @@ def refine_camera(
             share = 0.0
             H[:] = 0.0
             g[:] = 0.0
-            if Pf is None:
+            if static is None:
                 return np.asarray(T_c0_ck, float), 0.0
-        if Pf is not None:
-            Hf, gf = _feature_terms(T, Pf, Qf, Sf_inv, Wf, c)
+        if static is not None:
+            Hf, gf = _feature_terms(T, *static, c)
             H += Hf
             g += gf
         if prior_info is not None:

@@ -263,16 +263,16 @@ class RigidBodyLevel:
         rows = row.of(self._static.ids)
         points = np.asarray(features.points, dtype=float)[rows]
         covs = np.asarray(features.covariances, dtype=float)[rows]
+        T_pred = extrapolated_camera(self._cameras, dt)
         T, measured, inliers, weights = fit_camera_pose(
-            self._static, points, covs, extrapolated_camera(self._cameras, dt),
-            self._camera_rng, c, view,
+            self._static, points, covs, T_pred, self._camera_rng, c, view,
         )
         if depth is None or self._depth_ref is None:
             return T, measured
         if measured:
             static = (points[inliers], self._static.points_b[inliers], covs[inliers],
                       weights[inliers])
-            T, share = refine_camera(self._depth_ref, depth, T, c, static)
+            T, share = refine_camera(self._depth_ref, depth, T, c, static, alternatives=(T_pred,))
         else:
             # the extrapolated pose holds what the depth leaves free
             T, share = refine_camera(self._depth_ref, depth, T, c, prior_info=_CAMERA_PRIOR)

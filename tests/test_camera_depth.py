@@ -108,3 +108,36 @@ def test_no_depth_leaves_the_pose_as_it_was():
     assert share == 0.0
     np.testing.assert_allclose(T, T_TRUE, atol=1e-12)
 
+
+
+def _worst_camera_error(config, options) -> tuple[float, float]:
+    from omip_py.benchmark import with_pipeline
+    from omip_py.pipeline import Tracker
+    from omip_py.synth import render_scene, scene_truth
+
+    truth = scene_truth("random", options)
+    tracker = Tracker(with_pipeline(config, use_tf=False))
+    worst = (0.0, 0.0)
+    for frame, _ in render_scene("random", options):
+        est = tracker.step(frame)
+        rot, shift = _errors(est.camera_pose, truth.T_c0_ck[est.frame_index])
+        worst = (max(worst[0], rot), max(worst[1], shift))
+    return worst
+
+
+def test_a_moving_camera_over_a_bare_room_is_held_by_its_depth():
+    # Randomised scene 17 with the camera moving: a cabinet 1.8 m away holds most of the static
+    # features, the room's walls are bare. The feature fit alone is a degree off within 60 frames.
+    import dataclasses
+
+    from omip_py.config import Config
+    from omip_py.synth import SynthOptions
+
+    options = SynthOptions(frames=60, seed=17, camera="moving")
+    rot, shift = _worst_camera_error(Config(), options)
+    assert rot < 0.3 and shift < 0.012, (rot, shift)
+    off = Config()
+    off = dataclasses.replace(off, rigid_bodies=dataclasses.replace(off.rigid_bodies,
+                                                                    camera_depth=False))
+    rot_off, _ = _worst_camera_error(off, options)
+    assert rot_off > 3 * rot, (rot_off, rot)
