@@ -1,20 +1,26 @@
 """The camera pose refined on the depth image: every surface in view, textured or not.
 
 The static features alone fix the camera poorly when they crowd into one part of the view: a
-turn of the camera across the view and a shift along it move such a patch alike. Measured on a
+turn of the camera across the view and a shift along it move such a patch alike. On a
 randomised scene (a cabinet 1.8 m away holding most of 110-160 static features, bare walls
-around it), the feature fit was 0.5-1.5 degrees and 15-45 mm off frame after frame, before
-anything moved, and 2-3 degrees once a drawer holding most of those features began to open; the
-moving parts' poses in camera0 carry that error.
+around it) the feature fit is 0.5-1.5 degrees and 15-45 mm off frame after frame before anything
+moves, and 2-3 degrees once a drawer holding most of those features begins to open; the moving
+parts' poses in camera0 carry that error.
 
 The depth image sees the bare walls and the floor too. Every ``camera_depth_step``-th pixel of
-the frame is aligned, point to plane, onto a reference depth image (the first frame, later the
-latest keyframe), by Gauss-Newton on the camera pose from the feature fit, together with the
-static features' own residuals (the planes leave a shift along them free; the features fix it).
-Both terms have Tukey weights against their noise, so that samples on moving parts, in
-disocclusions and on depth edges drop out, and each term carries at most the information of a
-fixed number of independent measurements (depth samples and features are correlated with their
-neighbours). On the same scene: 0.03 degrees and 3 mm median (from 2.1 degrees and 58 mm).
+the frame is aligned, point to plane, onto a reference depth image (the first frame, later a
+keyframe), by Gauss-Newton on the camera pose from the feature fit, together with the static
+features' own residuals (the planes leave a shift along them free; the features fix it). Both
+terms have Tukey weights against their noise, so that samples on moving parts, in disocclusions
+and on depth edges drop out, and each term carries at most the information of a fixed number of
+independent measurements (depth samples and features are correlated with their neighbours). On
+the same scene the refined camera is 0.03 degrees and 3 mm off at the median, the feature fit
+2.1 degrees and 58 mm.
+
+A part that moves within the samples' Tukey limit (a centimetre or two from its reference
+plane) still pulls on the camera, as it does on the feature fit; without a feature fit the
+camera is extrapolated, not refined on depth alone, which would follow a large part moving
+towards the camera.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ __all__ = ["DepthReference", "make_reference", "refine_camera", "warm_up"]
 
 _ITERATIONS = 12
 """Gauss-Newton iterations at most: from a feature fit near the truth it converges in three to
-five; from one that a moving part dragged 8 degrees off, in about ten."""
+five, from one that a fast moving part dragged several degrees off in about ten."""
 _MIN_SAMPLES = 100
 """Fewer depth samples on the reference than this and the depth term is left out."""
 
@@ -65,7 +71,7 @@ def _samples(depth: np.ndarray, intrinsics: CameraIntrinsics, step: int) -> np.n
     h, w = depth.shape
     v, u = np.mgrid[step // 2:h:step, step // 2:w:step]
     z = depth[v, u].astype(float)
-    z = np.where(z > 0, z, np.nan)
+    z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
     x = (u - intrinsics.cx) / intrinsics.fx * z
     y = (v - intrinsics.cy) / intrinsics.fy * z
     return np.dstack([x, y, z])
@@ -116,51 +122,44 @@ def refine_camera(
     T_c0_ck: np.ndarray,
     config: RigidBodiesConfig,
     features: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
-    prior_info: np.ndarray | None = None,
-    alternatives: tuple[np.ndarray, ...] = (),
-) -> tuple[np.ndarray, float]:
-    """The camera pose ``T_c0_ck`` refined on the frame's depth, and the share of the frame's
-    samples that landed on the reference and fit it.
+) -> tuple[np.ndarray, float, float]:
+    """The camera pose ``T_c0_ck`` refined on the frame's depth, the share of the frame's samples
+    that fit the reference there, and the share that lands on it (valid reference samples,
+    fitting or not: below ``camera_depth_keyframe_share`` the camera has moved on).
 
     Args:
         ref: the reference depth.
         view: the frame's depth and camera.
-        T_c0_ck: the starting pose (the feature fit, or the extrapolated pose).
+        T_c0_ck: the starting pose (the feature fit).
         config: the level's settings.
         features: the static features' points (N, 3) in camera k, coordinates (N, 3) in camera0,
-            covariances (N, 3, 3) and weights (N,) (their shares of the view, so that a finely
-            textured part that holds most features does not hold the camera where the depth
-            leaves it free: a pane sliding along its wall), or None.
-        prior_info: information (6, 6) of the starting pose (tangent space, rotation first) that
-            holds the directions neither term fixes, or None.
-        alternatives: other poses ``T_c0_ck`` to start from (the extrapolated one): the
-            refinement starts from the one, ``T_c0_ck`` included, on which most depth samples
-            fit (a feature fit dragged by a moving part starts it far off).
+            covariances (N, 3, 3) and weights (N,) (their shares of the view, as in the feature
+            fit, so that a finely textured part holding most features does not hold the camera
+            where the depth leaves it free: a pane sliding along its wall), or None.
 
     Returns:
-        The refined pose, and the share (0 when the depth term was left out: the pose is the
-        starting one).
+        The refined pose and the two shares. With fewer than ``_MIN_SAMPLES`` samples fitting
+        at the start the depth is left out: the pose is the starting one and the fitting share
+        0; a step after which too few fit is not taken.
     """
     c = config
     p = _samples(np.asarray(view.depth, dtype=np.float32), view.intrinsics, ref.step).reshape(-1, 3)
     p = np.ascontiguousarray(p[np.isfinite(p[:, 2])])
-    if len(p) < _MIN_SAMPLES:
-        return np.asarray(T_c0_ck, float), 0.0
+    n = len(p)
+    if n < _MIN_SAMPLES:
+        return np.asarray(T_c0_ck, float), 0.0, 0.0
     T_ref_c0 = se3.inverse(ref.T_c0_ref)
     K = ref.intrinsics
     H = np.zeros((6, 6))
     g = np.zeros(6)
 
-    def depth_terms(T: np.ndarray) -> int:
+    def depth_terms(T: np.ndarray) -> tuple[int, int]:
         return _depth_terms(
             p, T, ref.points, ref.normals, ref.valid, K.fx, K.fy, K.cx, K.cy, ref.step,
             c.camera_depth_noise_coeff, c.feature_model_std_m, c.camera_depth_gate_sigmas, H, g,
         )
 
     T = T_ref_c0 @ np.asarray(T_c0_ck, float)  # T_ref_ck, refined
-    if alternatives:
-        starts = [T] + [T_ref_c0 @ np.asarray(A, float) for A in alternatives]
-        T = max(starts, key=depth_terms)
     static = None
     if features is not None and len(features[0]):
         Wf = np.asarray(features[3], float)
@@ -169,38 +168,30 @@ def refine_camera(
         static = (np.asarray(features[0], float),
                   se3.transform_points(T_ref_c0, np.asarray(features[1], float)),
                   np.linalg.inv(Sf), Wf / max(float(Wf.mean()), 1e-12))
-    share = 0.0
+    used, landed = depth_terms(T)
+    if used < _MIN_SAMPLES:
+        return np.asarray(T_c0_ck, float), 0.0, landed / n
     for _ in range(_ITERATIONS):
-        used = depth_terms(T)
-        share = used / len(p)
-        if used >= _MIN_SAMPLES:
-            scale = min(1.0, c.camera_depth_samples / used)
-            H *= scale
-            g *= scale
-        else:
-            share = 0.0
-            H[:] = 0.0
-            g[:] = 0.0
-            if static is None:
-                return np.asarray(T_c0_ck, float), 0.0
+        # H, g hold the depth terms at T
+        scale = min(1.0, c.camera_depth_samples / used)
+        H *= scale
+        g *= scale
         if static is not None:
             Hf, gf = _feature_terms(T, *static, c)
             H += Hf
             g += gf
-        if prior_info is not None:
-            e = se3.log(T @ se3.inverse(T_ref_c0 @ np.asarray(T_c0_ck, float)))
-            H += prior_info
-            g += prior_info @ e
         try:
             d = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
         except np.linalg.LinAlgError:
-            return np.asarray(T_c0_ck, float), 0.0
-        T = se3.exp(d) @ T
+            break
+        T_next = se3.exp(d) @ T
+        used_next, landed_next = depth_terms(T_next)
+        if used_next < _MIN_SAMPLES:
+            break
+        T, used, landed = T_next, used_next, landed_next
         if np.linalg.norm(d) < 1e-5:
             break
-    if share == 0.0:
-        return np.asarray(T_c0_ck, float), 0.0
-    return ref.T_c0_ref @ T, share
+    return ref.T_c0_ref @ T, used / n, landed / n
 
 
 @compiled()
@@ -208,18 +199,20 @@ def _depth_terms(
     p: np.ndarray, T: np.ndarray, ref_points: np.ndarray, ref_normals: np.ndarray,
     ref_valid: np.ndarray, fx: float, fy: float, cx: float, cy: float, step: int,
     noise_coeff: float, model_std: float, gate_sigmas: float, H: np.ndarray, g: np.ndarray,
-) -> int:
+) -> tuple[int, int]:
     """Normal equations H (6, 6), g (6,) (overwritten) of the samples p (N, 3) of camera k, moved
     by T (T_ref_ck), point to plane onto the reference: the sample's point is projected into the
     reference, the reference sample there gives the plane, the residual is the distance to it,
     with Tukey's weight against ``gate_sigmas`` of its noise over its variance. Returns the
-    number of samples that kept a weight."""
+    number of samples that kept a weight and the number that landed on a valid reference
+    sample."""
     h, w = ref_valid.shape
     half = step // 2
     H[:, :] = 0.0
     g[:] = 0.0
     J = np.empty(6)
     used = 0
+    landed = 0
     for i in range(p.shape[0]):
         x0 = T[0, 0] * p[i, 0] + T[0, 1] * p[i, 1] + T[0, 2] * p[i, 2] + T[0, 3]
         x1 = T[1, 0] * p[i, 0] + T[1, 1] * p[i, 1] + T[1, 2] * p[i, 2] + T[1, 3]
@@ -230,6 +223,7 @@ def _depth_terms(
         iv = int(np.rint((fy * x1 / x2 + cy - half) / step))
         if iu < 0 or iu >= w or iv < 0 or iv >= h or not ref_valid[iv, iu]:
             continue
+        landed += 1
         n0, n1, n2 = ref_normals[iv, iu, 0], ref_normals[iv, iu, 1], ref_normals[iv, iu, 2]
         r = (n0 * (x0 - ref_points[iv, iu, 0]) + n1 * (x1 - ref_points[iv, iu, 1])
              + n2 * (x2 - ref_points[iv, iu, 2]))
@@ -248,7 +242,7 @@ def _depth_terms(
             g[a] += wgt * J[a] * r
             for b in range(6):
                 H[a, b] += wgt * J[a] * J[b]
-    return used
+    return used, landed
 
 
 def warm_up() -> None:

@@ -81,7 +81,8 @@ __all__ = [
 _ARC_REFIT_EVERY = 5
 _REFERENCE_FRAMES = 300
 """Frames of body poses kept besides those at a body's first frame: a body is born with a first
-frame within level 2's feature history (30 frames by default), far inside this."""
+frame within two of level 2's feature histories (30 frames by default; a body founded late
+starts at rest up to a history before its window), far inside this."""
 _N_PARAMS = {"rigid": 0, "prismatic": 2, "revolute": 4, "disconnected": 0}
 
 

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from omip_py.config import AvpedConfig, RigidBodiesConfig
+from omip_py.errors import ConfigError
 from omip_py.estimator import (
     BodyPrediction,
     BodySet,
@@ -91,9 +92,17 @@ def _stream(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=key)
 
 
-_CAMERA_PRIOR = np.diag([1.0 / 0.02**2] * 3 + [1.0 / 0.02**2] * 3)
-"""Information of an extrapolated camera pose refined on depth alone (0.02 rad, 0.02 m): it holds
-the directions the depth leaves free (a shift along a bare wall)."""
+def _check_depth_config(c: RigidBodiesConfig) -> None:
+    problems = []
+    if c.camera_depth_step < 1:
+        problems.append("camera_depth_step must be >= 1")
+    if c.camera_depth_samples <= 0 or c.camera_depth_gate_sigmas <= 0:
+        problems.append("camera_depth_samples and camera_depth_gate_sigmas must be > 0")
+    if not 0.0 <= c.camera_depth_keyframe_share <= 1.0:
+        problems.append("camera_depth_keyframe_share must be in [0, 1]")
+    if problems:
+        raise ConfigError("[rigid_bodies] " + "; ".join(problems))
+
 
 class _FrameRows:
     """The rows of a frame's features (ids (N,), unique) by id."""
@@ -128,6 +137,7 @@ class RigidBodyLevel:
         segmenter: Segmenter | None = None,
     ) -> None:
         self.config = config or RigidBodiesConfig()
+        _check_depth_config(self.config)
         self.static_camera = static_camera
         if segmenter is None:
             segmenter = make_segmenter(segmentation)
@@ -263,20 +273,22 @@ class RigidBodyLevel:
         rows = row.of(self._static.ids)
         points = np.asarray(features.points, dtype=float)[rows]
         covs = np.asarray(features.covariances, dtype=float)[rows]
-        T_pred = extrapolated_camera(self._cameras, dt)
         T, measured, inliers, weights = fit_camera_pose(
-            self._static, points, covs, T_pred, self._camera_rng, c, view,
+            self._static, points, covs, extrapolated_camera(self._cameras, dt),
+            self._camera_rng, c, view,
         )
-        if depth is None or self._depth_ref is None:
+        # Without the features' fit the camera is extrapolated: the depth alone would follow a
+        # large part that moves towards the camera.
+        if depth is None or not measured:
             return T, measured
-        if measured:
-            static = (points[inliers], self._static.points_b[inliers], covs[inliers],
-                      weights[inliers])
-            T, share = refine_camera(self._depth_ref, depth, T, c, static, alternatives=(T_pred,))
-        else:
-            # the extrapolated pose holds what the depth leaves free
-            T, share = refine_camera(self._depth_ref, depth, T, c, prior_info=_CAMERA_PRIOR)
-        if share < c.camera_depth_keyframe_share:
+        if self._depth_ref is None:  # the first frame carried TF, or no depth
+            self._depth_ref = make_reference(depth, T, c)
+            return T, measured
+        static = (points[inliers], self._static.points_b[inliers], covs[inliers],
+                  weights[inliers])
+        T, fits, lands = refine_camera(self._depth_ref, depth, T, c, static)
+        if fits > 0 and lands < c.camera_depth_keyframe_share:
+            # the camera moved on: this frame, its pose measured, becomes the reference
             self._depth_ref = make_reference(depth, T, c)
         return T, measured
 
@@ -346,11 +358,11 @@ class RigidBodyLevel:
         return pts, left, known
 
     def _rest_anchor(
-        self, ids: np.ndarray, points_b: np.ndarray, first: int, k: int
+        self, rest: tuple[np.ndarray, np.ndarray, np.ndarray], points_b: np.ndarray, first: int
     ) -> tuple[np.ndarray, int] | None:
         """The motion A (4, 4) from a newborn's rest pose to its pose at its first frame
         (``first``), and the frame at which it is taken at rest; None when its features' rest
-        positions do not tell it.
+        positions (``_rest_points``) do not tell it.
 
         The features of a segment were, before they moved, members of the static body, whose
         coordinates are where they were at rest. When enough of them agree on one rigid motion
@@ -362,11 +374,11 @@ class RigidBodyLevel:
         c = self.config
         if first <= 0:
             return None
-        rest, left, known = self._rest_points(ids, k)
+        at_rest, left, known = rest
         need = max(c.keep_features, 3)
         if known.sum() < need:
             return None
-        P, Q, left = rest[known], points_b[known], left[known]
+        P, Q, left = at_rest[known], points_b[known], left[known]
         limit = np.full(len(P), c.ransac_threshold_m)
         A = trimmed_kabsch(P, Q, limit)
         inl = np.linalg.norm(Q - se3.transform_points(A, P), axis=1) <= limit
@@ -376,8 +388,9 @@ class RigidBodyLevel:
         moved = np.linalg.norm(se3.transform_points(A, P[inl]) - P[inl], axis=1)
         if float(np.median(moved)) <= c.ransac_threshold_m:
             return None
-        # At rest until the first of them left the static body, at most a history before the
-        # window (the rest pose is the same at any frame before the onset).
+        # Taken at rest until the first of them left the static body (the part had moved less
+        # than their gate then), at most a history before the window; its pose between there and
+        # the window is not known, and held at rest (``Body.tracked_from``).
         rest_frame = max(int(left[inl].min()) - 1, first - c.history_frames, 0)
         return A, min(rest_frame, first - 1)
 
@@ -451,6 +464,7 @@ class RigidBodyLevel:
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
+        rest = self._rest_points(ids, k)  # before the static body lets them go
         self._static.keep(~isin_ids(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
@@ -479,7 +493,7 @@ class RigidBodyLevel:
         back = None if carrier is not None else self._returning(points_b, birth.first_frame)
         tracked_from = -1
         if carrier is None and back is None:
-            anchor = self._rest_anchor(ids, points_b, birth.first_frame, k)
+            anchor = self._rest_anchor(rest, points_b, birth.first_frame)
             if anchor is not None:
                 A, first = anchor
                 points_b = se3.transform_points(se3.inverse(A), points_b)

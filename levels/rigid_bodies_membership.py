@@ -249,7 +249,8 @@ def track_ratios(
 ) -> tuple[np.ndarray, np.ndarray]:
     """How well every body (the static one first) explains each feature's recent track.
 
-    Each body is tested over the feature's track since the body's first frame (at most
+    Each body is tested over the feature's track since the first frame of the body's tracked
+    trajectory (``Body.tracked_from`` where it starts later than its first frame; at most
     ``assign_max_window`` frames, at least ``assign_window``): a long window tells apart parts
     that move alike for a few frames.
 

@@ -408,8 +408,10 @@ class RigidBodiesConfig:
     """Depth noise of the camera's refinement: sigma_z = camera_depth_noise_coeff * z**2 (m), as
     level 1's ``depth_noise_coeff``."""
     camera_depth_keyframe_share: float = 0.5
-    """When fewer than this share of a frame's depth samples land on the reference and fit it
-    (the camera moved on, or a part moved across the view), the frame becomes the reference."""
+    """When fewer than this share of a frame's depth samples land on the reference's valid
+    samples (the camera moved on), the frame, its pose measured by the features and refined,
+    becomes the reference."""
+
 
 # ---------------------------------------------------------------------------------------------
 # AVPED segmentation (levels/segmentation/avped.py)

@@ -5,6 +5,7 @@ view does not carry the camera with it."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.estimator import CameraIntrinsics, DepthView
@@ -72,42 +73,34 @@ def test_the_depth_fixes_the_turn_that_crowded_features_leave_loose():
     ref = make_reference(_render(np.eye(4)), np.eye(4), config)
     start = LOOSE @ T_TRUE
     assert _errors(start, T_TRUE)[0] > 1.0
-    T, share = refine_camera(ref, _render(T_TRUE, seed=2), start, config,
-                             _patch_features(T_TRUE))
+    T, fits, lands = refine_camera(ref, _render(T_TRUE, seed=2), start, config,
+                                   _patch_features(T_TRUE))
     rot, shift = _errors(T, T_TRUE)
-    assert share > 0.8
+    assert fits > 0.8 and lands >= fits
     assert rot < 0.1 and shift < 0.005, (rot, shift)
 
 
 def test_a_part_moving_across_the_view_does_not_carry_the_camera():
     config = RigidBodiesConfig()
     ref = make_reference(_render(np.eye(4)), np.eye(4), config)
+    _, fits_still, _ = refine_camera(ref, _render(T_TRUE, seed=3), T_TRUE, config,
+                                     _patch_features(T_TRUE))
     # the box front came 12 cm closer: its samples are off their reference plane
     view = _render(T_TRUE, front_shift=0.12, seed=3)
-    T, share = refine_camera(ref, view, LOOSE @ T_TRUE, config, _patch_features(T_TRUE))
+    T, fits, lands = refine_camera(ref, view, LOOSE @ T_TRUE, config, _patch_features(T_TRUE))
     rot, shift = _errors(T, T_TRUE)
     assert rot < 0.1 and shift < 0.005, (rot, shift)
-    assert share < 0.95  # the front's samples dropped out
-
-
-def test_depth_alone_holds_the_camera_where_no_feature_fixes_it():
-    config = RigidBodiesConfig()
-    ref = make_reference(_render(np.eye(4)), np.eye(4), config)
-    start = LOOSE @ T_TRUE
-    T, share = refine_camera(ref, _render(T_TRUE, seed=4), start, config,
-                             prior_info=np.diag([1e-4] * 3 + [1.0 / 0.02**2] * 3))
-    rot, _ = _errors(T, T_TRUE)
-    assert share > 0.8 and rot < 0.1, rot
+    # the front's samples (about 15 % of the view) dropped out; they still land on the reference
+    assert fits < fits_still - 0.08 and lands > fits_still - 0.02, (fits, fits_still, lands)
 
 
 def test_no_depth_leaves_the_pose_as_it_was():
     config = RigidBodiesConfig()
     ref = make_reference(_render(np.eye(4)), np.eye(4), config)
     empty = DepthView(np.full((K.height, K.width), np.nan, np.float32), K)
-    T, share = refine_camera(ref, empty, T_TRUE, config)
-    assert share == 0.0
+    T, fits, lands = refine_camera(ref, empty, T_TRUE, config)
+    assert fits == 0.0 and lands == 0.0
     np.testing.assert_allclose(T, T_TRUE, atol=1e-12)
-
 
 
 def _worst_camera_error(config, options) -> tuple[float, float]:
@@ -125,6 +118,7 @@ def _worst_camera_error(config, options) -> tuple[float, float]:
     return worst
 
 
+@pytest.mark.slow
 def test_a_moving_camera_over_a_bare_room_is_held_by_its_depth():
     # Randomised scene 17 with the camera moving: a cabinet 1.8 m away holds most of the static
     # features, the room's walls are bare. The feature fit alone is a degree off within 60 frames.
