@@ -340,20 +340,20 @@ class RigidBodyLevel:
             self._rest[int(i)] = (p, k)
         self._static_before = (s.ids, s.points_b, s.nobs)
 
-    def _rest_points(self, ids: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rest positions (K, 3) in camera0 of features, the frame each left the static body
-        (``k`` for those still in it) and whether it is known (K,)."""
-        s = self._static
-        pts, left, known = np.zeros((len(ids), 3)), np.full(len(ids), k), np.zeros(len(ids), bool)
-        rows = {int(i): r for r, i in enumerate(s.ids.tolist())}
-        memory = self.config.body_coordinate_memory
+    def _rest_points(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rest positions (K, 3) in camera0 of features that left the static body, the frame each
+        left it, and whether it did (K,).
+
+        A feature still in the static body has not shown that it moved from its coordinates
+        there: they may have been fixed after its part began to move (a feature detected on a
+        slowly moving part joins the static body while its track stays within the noise; taking
+        them for rest positions left a sliding pane's joint value 2.5 cm off)."""
+        pts, left = np.zeros((len(ids), 3)), np.zeros(len(ids), int)
+        known = np.zeros(len(ids), bool)
         for n, i in enumerate(ids.tolist()):
-            r = rows.get(int(i))
-            if r is not None:
-                if s.nobs[r] >= memory:
-                    pts[n], known[n] = s.points_b[r], True
-            elif int(i) in self._rest:
-                pts[n], left[n] = self._rest[int(i)]
+            rec = self._rest.get(int(i))
+            if rec is not None:
+                pts[n], left[n] = rec
                 known[n] = True
         return pts, left, known
 
@@ -464,7 +464,7 @@ class RigidBodyLevel:
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
-        rest = self._rest_points(ids, k)  # before the static body lets them go
+        rest = self._rest_points(ids)
         self._static.keep(~isin_ids(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
