@@ -37,8 +37,9 @@ from omip_py.models import se3
 __all__ = ["DepthReference", "make_reference", "refine_camera", "warm_up"]
 
 _ITERATIONS = 12
-"""Gauss-Newton iterations at most: from a feature fit near the truth it converges in three to
-five, from one that a fast moving part dragged several degrees off in about ten."""
+"""Gauss-Newton iterations at most; they stop once a step is under 1e-4 (0.1 mm, 0.006 degrees,
+well under the estimate's noise): from a feature fit near the truth in a few, from one that a
+fast moving part dragged several degrees off in about ten."""
 _MIN_SAMPLES = 100
 """Fewer depth samples on the reference than this and the depth term is left out."""
 
@@ -189,7 +190,7 @@ def refine_camera(
         if used_next < _MIN_SAMPLES:
             break
         T, used, landed = T_next, used_next, landed_next
-        if np.linalg.norm(d) < 1e-5:
+        if np.linalg.norm(d) < 1e-4:
             break
     return ref.T_c0_ref @ T, used / n, landed / n
 
