@@ -358,11 +358,11 @@ class RigidBodyLevel:
         return pts, left, known
 
     def _rest_anchor(
-        self, rest: tuple[np.ndarray, np.ndarray, np.ndarray], points_b: np.ndarray, first: int
+        self, ids: np.ndarray, points_b: np.ndarray, first: int
     ) -> tuple[np.ndarray, int] | None:
         """The motion A (4, 4) from a newborn's rest pose to its pose at its first frame
-        (``first``), and the frame at which it is taken at rest; None when its features' rest
-        positions (``_rest_points``) do not tell it.
+        (``first``), and the frame at which it is taken at rest; None when the rest positions of
+        its features ``ids`` (``_rest_points``) do not tell it.
 
         The features of a segment were, before they moved, members of the static body, whose
         coordinates are where they were at rest. When enough of them agree on one rigid motion
@@ -374,7 +374,7 @@ class RigidBodyLevel:
         c = self.config
         if first <= 0:
             return None
-        at_rest, left, known = rest
+        at_rest, left, known = self._rest_points(ids)
         need = max(c.keep_features, 3)
         if known.sum() < need:
             return None
@@ -464,7 +464,6 @@ class RigidBodyLevel:
         ids, points_b = birth.ids[~taken], birth.points_b[~taken]
         if len(ids) < c.min_features:
             return
-        rest = self._rest_points(ids)
         self._static.keep(~isin_ids(self._static.ids, ids))
         for existing in self._bodies:
             if self._same_motion(birth, existing):
@@ -493,7 +492,7 @@ class RigidBodyLevel:
         back = None if carrier is not None else self._returning(points_b, birth.first_frame)
         tracked_from = -1
         if carrier is None and back is None:
-            anchor = self._rest_anchor(rest, points_b, birth.first_frame)
+            anchor = self._rest_anchor(ids, points_b, birth.first_frame)
             if anchor is not None:
                 A, first = anchor
                 points_b = se3.transform_points(se3.inverse(A), points_b)
