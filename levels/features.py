@@ -47,6 +47,7 @@ from omip_py.levels.features_depth import (
     pixel_indices,
     robust_depth,
     trackable_mask,
+    window_depths,
 )
 from omip_py.levels.features_depth import warm_up as warm_up_depth
 from omip_py.levels.features_edges import own_surface_lk
@@ -208,7 +209,9 @@ class FeatureTracker:
         points = np.concatenate([points, new_points])
         ages = np.concatenate([ages, np.zeros(new_ids.size, np.int64)])
         off = np.concatenate([off, np.zeros(new_ids.size, bool)])
-        covariances = backproject_covariance(intr, pixels.astype(float), points[:, 2], c)
+        # The depth's slope at each feature (a pixel error moves it along its surface).
+        slopes = window_depths(frame.depth, pixels, c)[2]
+        covariances = backproject_covariance(intr, pixels.astype(float), points[:, 2], c, slopes)
         lost_ids = np.sort(prev_ids[~alive])
 
         self._grey = grey
