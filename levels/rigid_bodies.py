@@ -51,6 +51,7 @@ from omip_py.estimator import (
 from omip_py.levels.camera_depth import DepthReference, make_reference, refine_camera
 from omip_py.levels.camera_depth import warm_up as warm_up_depth
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
+from omip_py.levels.free_space import FreeSpace
 from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_membership import (
@@ -100,6 +101,9 @@ def _check_depth_config(c: RigidBodiesConfig) -> None:
         problems.append("camera_depth_samples and camera_depth_gate_sigmas must be > 0")
     if not 0.0 <= c.camera_depth_keyframe_share <= 1.0:
         problems.append("camera_depth_keyframe_share must be in [0, 1]")
+    if c.free_space_window_px < 0 or c.free_space_margin_m < 0 or c.free_space_sigmas < 0:
+        problems.append("free_space_window_px, free_space_margin_m and free_space_sigmas must be "
+                        ">= 0")
     if problems:
         raise ConfigError("[rigid_bodies] " + "; ".join(problems))
 
@@ -173,6 +177,7 @@ class RigidBodyLevel:
         self._rest: dict[int, tuple[np.ndarray, int]] = {}
         self._static_before = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64))
         self._depth_ref: DepthReference | None = None
+        self._free_space: FreeSpace | None = None
         se3.warm_up()
         body_ekf.warm_up()
         warm_up_tracks()
@@ -210,6 +215,13 @@ class RigidBodyLevel:
         self._drop_lost(ids)
 
         T_cam, measured = self._camera_pose(features, row, T_c0_ck, dt, view)
+        if (self._free_space is None and self.config.free_space and view is not None and measured
+                and np.isfinite(view.depth).any()):
+            # the first frame with depth (and its camera known) is the first surface
+            c = self.config
+            self._free_space = FreeSpace(view.depth, view.intrinsics, T_cam,
+                                         c.free_space_window_px, c.free_space_margin_m,
+                                         c.free_space_sigmas, c.camera_depth_noise_coeff)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
         C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
@@ -415,7 +427,9 @@ class RigidBodyLevel:
 
     def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
         free = ids[~isin_ids(ids, self._assigned_ids())]
-        assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config)
+        in_front = self._free_space.in_front if self._free_space is not None else None
+        assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config,
+                    in_front)
         if prediction is None:
             return
         # A body out of view takes back the features that come into view on it along its joint.

@@ -4,7 +4,7 @@ leave the moving bodies by how well each body's motion explains their recent tra
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -92,13 +92,16 @@ def assign_free(
     history: FeatureHistory,
     freed_from: FreedFrom,
     config: RigidBodiesConfig,
+    in_front: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> None:
-    """Free features (ids (M,)) whose recent track a body's motion explains join that body."""
+    """Free features (ids (M,)) whose recent track a body's motion explains join that body
+    (``in_front``: see ``explaining_body``)."""
     if len(free) == 0 or len(history.frames) < config.assign_window:
         return
     frames, pts, covs = history.tracks(free)
     run = trailing_runs(~np.isnan(pts[..., 0]))
-    owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config, static)
+    owner = explaining_body(bodies, free, frames, pts, covs, run, freed_from, config, static,
+                            in_front)
     for body_id in sorted({int(o) for o in owner if o >= 0}):
         sel = owner == body_id
         L = int(run[sel].min())
@@ -115,6 +118,7 @@ def explaining_body(
     freed_from: FreedFrom,
     config: RigidBodiesConfig,
     static: Members | None = None,
+    in_front: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """The body that explains each feature's track, or -1.
 
@@ -133,18 +137,24 @@ def explaining_body(
         run: frames (M,) each feature has been seen without a break, up to the last.
         freed_from: where each freed feature came from, and when.
         config: the level's settings.
+        static: the static body's members (for the resting-body tie), or None.
+        in_front: which points (M, 3) in camera0 lie in front of the static scene's first
+            surface (``levels/free_space.py``); the static body does not explain those.
 
     Returns:
         Owner body id (M,) or -1.
     """
     c = config
     ids_of, ratio = track_ratios(bodies, ids, frames, pts, covs, run, c)
+    ahead = in_front(pts[-1]) if in_front is not None else np.zeros(len(ids), bool)
     recent = np.array([freed_from.get(int(i), (-1, -(10**9))) for i in ids.tolist()])
     by_id = {b.id: b for b in bodies}
     for row, body_id in enumerate(ids_of.tolist()):
         barred = (recent[:, 0] == body_id) & (recent[:, 1] > frames[-1] - c.assign_window)
         if body_id != STATIC_BODY:
             barred |= ~near_members(by_id[body_id], pts[-1], c)
+        else:
+            barred |= ahead
         ratio[row, barred] = np.inf
     order = np.argsort(ratio, axis=0)
     cols = np.arange(len(ids))

@@ -411,6 +411,19 @@ class RigidBodiesConfig:
     """When fewer than this share of a frame's depth samples land on the reference's valid
     samples (the camera moved on), the frame, its pose measured by the features and refined,
     becomes the reference."""
+    free_space: bool = True
+    """A free feature in front of the static scene's first surface (the first frame's depth, by
+    more than ``free_space_margin_m`` and ``free_space_sigmas``) does not join the static body:
+    it lies in space that was seen empty, so it is on something that moved there -- a part that
+    has stopped, whose features' motion cannot tell it from the static scene
+    (``levels/free_space.py``)."""
+    free_space_window_px: int = 2
+    """Half side of the window whose smallest valid depth is the first surface's (a window with
+    an invalid pixel decides nothing)."""
+    free_space_margin_m: float = 0.03
+    """A point is in front of the first surface by at least this much..."""
+    free_space_sigmas: float = 6.0
+    """... plus this many depth-noise standard deviations (``camera_depth_noise_coeff``)."""
 
 
 # ---------------------------------------------------------------------------------------------

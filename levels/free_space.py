@@ -1,0 +1,80 @@
+"""The space the static scene left free: what is seen in front of its first surface moved there.
+
+The first depth image shows, along every ray, the nearest surface of the scene as it was. Nothing
+static can later appear in front of that surface: a point that does (a lid lifted past vertical,
+a door swung open towards the camera, the other face of a part that turned) lies in space that was
+seen empty, so it is on something that moved there. A part that has stopped looks still, as the
+static scene does, and its features' motion cannot tell the two apart; this can, and it keeps the
+static body from taking the features detected on a part after it stopped.
+
+The test is one-sided and conservative. Behind the first surface nothing is decided (a scene
+revealed behind a part that moved away is static). The reference depth is the smallest valid
+depth in a window around the pixel the point projects to, so that a static point near a depth
+edge, projected a pixel off onto the far side, is not taken for one in front; a window with an
+invalid pixel decides nothing. A point counts as in front only by more than a margin of the depth
+noise.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from omip_py.estimator import CameraIntrinsics
+
+__all__ = ["FreeSpace"]
+
+
+class FreeSpace:
+    """The first depth image of the static scene, seen from ``T_c0_cr`` (its camera in camera0).
+
+    Args:
+        depth: (H, W) float32 metres, NaN (or <= 0) where invalid.
+        intrinsics: its camera.
+        T_c0_cr: the pose (4, 4) of its camera in camera0.
+        window_px: half side of the window whose smallest depth is the surface's.
+        margin_m: least distance in front of the surface, in metres...
+        sigmas: ... plus this many depth-noise standard deviations (``noise_coeff * z**2``).
+        noise_coeff: the depth noise model's coefficient.
+    """
+
+    def __init__(
+        self,
+        depth: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        T_c0_cr: np.ndarray,
+        window_px: int,
+        margin_m: float,
+        sigmas: float,
+        noise_coeff: float,
+    ) -> None:
+        d = np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=0.0)
+        d[d < 0] = 0.0
+        side = 2 * window_px + 1
+        # The window's smallest depth; an invalid pixel (0) makes it 0, which decides nothing.
+        self._nearest = cv2.erode(d, np.ones((side, side), np.uint8),
+                                  borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+        self._intrinsics = intrinsics
+        self._T_cr_c0 = np.linalg.inv(np.asarray(T_c0_cr, dtype=float))
+        self._margin, self._sigmas, self._coeff = float(margin_m), float(sigmas), float(noise_coeff)
+
+    def in_front(self, points_c0: np.ndarray) -> np.ndarray:
+        """(N,) bool: which points (N, 3) in camera0 lie in front of the first surface."""
+        p = np.asarray(points_c0, dtype=float)
+        out = np.zeros(len(p), bool)
+        if len(p) == 0:
+            return out
+        q = p @ self._T_cr_c0[:3, :3].T + self._T_cr_c0[:3, 3]
+        intr = self._intrinsics
+        h, w = self._nearest.shape
+        z = q[:, 2]
+        ok = np.isfinite(z) & (z > 1e-6)
+        zs = np.where(ok, z, 1.0)
+        u = np.rint(intr.fx * q[:, 0] / zs + intr.cx)
+        v = np.rint(intr.fy * q[:, 1] / zs + intr.cy)
+        ok &= (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        idx = np.flatnonzero(ok)
+        surface = self._nearest[v[idx].astype(np.int64), u[idx].astype(np.int64)].astype(float)
+        limit = surface - (self._margin + self._sigmas * self._coeff * surface**2)
+        out[idx] = (surface > 0) & (z[idx] < limit)
+        return out
