@@ -35,8 +35,10 @@ def trackable_mask(depth: np.ndarray, config: FeaturesConfig) -> np.ndarray:
     noise) and the neighbourhood is not a plane: a surface seen at a grazing angle spans a wide
     depth range in 3x3 pixels (4 cm at 1.6 m and 80 degrees) with no edge in it. A plane's depth
     is nearly affine in the pixel, so its second differences through the pixel (along the row,
-    the column and both diagonals) stay within the same threshold, while a step between any two
-    pixels of the neighbourhood shows in one of them in full. Isolated invalid pixels (sensor
+    the column and both diagonals) stay within the same threshold, while a step between two
+    pixels of the neighbourhood shows in one of them in full. (A mixed pixel midway across an
+    edge, on a straight line between its two sides, passes; its neighbours do not, and the
+    dilation removes it.) Isolated invalid pixels (sensor
     dropouts) are filled from their neighbours first, and the boundary of a wider hole is an
     edge. Edges and holes are dilated by ``depth_edge_dilate_px`` (a square).
 

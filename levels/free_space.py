@@ -8,11 +8,11 @@ static scene does, and its features' motion cannot tell the two apart; this can,
 static body from taking the features detected on a part after it stopped.
 
 The test is one-sided and conservative. Behind the first surface nothing is decided (a scene
-revealed behind a part that moved away is static). The reference depth is the smallest valid
-depth in a window around the pixel the point projects to, so that a static point near a depth
-edge, projected a pixel off onto the far side, is not taken for one in front; a window with an
-invalid pixel decides nothing. A point counts as in front only by more than a margin of the depth
-noise.
+revealed behind a part that moved away is static). The surface is read over a window around the
+pixel the point projects to, and a window that is not one surface decides nothing: one with an
+invalid pixel, or whose depths span more than the margin (a depth edge of the first view, where
+a static point on the near side, projected a few pixels off by the camera's error, would land on
+the far side). A point counts as in front only by more than a margin of the depth noise.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class FreeSpace:
         depth: (H, W) float32 metres, NaN (or <= 0) where invalid.
         intrinsics: its camera.
         T_c0_cr: the pose (4, 4) of its camera in camera0.
-        window_px: half side of the window whose smallest depth is the surface's.
+        window_px: half side of the window the surface is read over.
         margin_m: least distance in front of the surface, in metres...
         sigmas: ... plus this many depth-noise standard deviations (``noise_coeff * z**2``).
         noise_coeff: the depth noise model's coefficient.
@@ -51,9 +51,14 @@ class FreeSpace:
         d = np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=0.0)
         d[d < 0] = 0.0
         side = 2 * window_px + 1
-        # The window's smallest depth; an invalid pixel (0) makes it 0, which decides nothing.
-        self._nearest = cv2.erode(d, np.ones((side, side), np.uint8),
-                                  borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+        # The window's smallest and largest depths; an invalid pixel (0) makes the smallest 0,
+        # which decides nothing, as does a window that spans more than the margin.
+        kernel = np.ones((side, side), np.uint8)
+        nearest = cv2.erode(d, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+        farthest = cv2.dilate(d, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+        spread = farthest - nearest
+        nearest[spread > margin_m + sigmas * noise_coeff * nearest**2] = 0.0
+        self._nearest = nearest
         self._intrinsics = intrinsics
         self._T_cr_c0 = np.linalg.inv(np.asarray(T_c0_cr, dtype=float))
         self._margin, self._sigmas, self._coeff = float(margin_m), float(sigmas), float(noise_coeff)

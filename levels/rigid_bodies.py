@@ -240,7 +240,7 @@ class RigidBodyLevel:
                 self._correct_body(body, k, row, z, C, prediction, dt)
             self._review_members()
             self._retire()
-            self._assign_free(k, ids, prediction)
+            self._assign_free(k, ids, prediction, measured)
             self._segment_and_birth(k, ids, z, C)
 
         self._note_rest(k)
@@ -425,9 +425,14 @@ class RigidBodyLevel:
         parts = [self._static.ids] + [b.members.ids for b in self._bodies]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
-    def _assign_free(self, k: int, ids: np.ndarray, prediction: BodyPrediction | None) -> None:
+    def _assign_free(
+        self, k: int, ids: np.ndarray, prediction: BodyPrediction | None, measured: bool
+    ) -> None:
         free = ids[~isin_ids(ids, self._assigned_ids())]
-        in_front = self._free_space.in_front if self._free_space is not None else None
+        # Where the features lie against the first surface is known through the camera's pose:
+        # not on a frame whose camera was carried on unmeasured.
+        in_front = (self._free_space.in_front
+                    if self._free_space is not None and measured else None)
         assign_free(free, self._static, self._bodies, self._history, self._freed_from, self.config,
                     in_front)
         if prediction is None:

@@ -245,3 +245,43 @@ def test_slanted_covariance_moves_a_pixel_error_along_the_surface():
                                rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(cov[:, 2, 2] - flat[:, 2, 2],
                                c.pixel_sigma_px**2 * (slopes**2).sum(axis=1), rtol=1e-9)
+
+
+def test_robust_depth_on_a_grazing_surface_with_outliers_is_the_numpy_one():
+    # The plane path, its refit on its inliers and its sub-pixel depth, against the numpy
+    # formulation: a grazing plane with scattered wild depths, dropouts and a 12 cm step.
+    depth, _ = _grazing_plane(seed=3)
+    rng = np.random.default_rng(3)
+    wild = rng.random(depth.shape) < 0.03
+    depth[wild] = depth[wild] + rng.uniform(-0.3, 0.3, wild.sum()).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.03] = np.nan
+    depth[:, 40:] += 0.12
+    h, w = depth.shape
+    pixels = np.column_stack([rng.uniform(-1, w, 400), rng.uniform(-1, h, 400)])
+    c = FeaturesConfig()
+    z, ok = robust_depth(depth, pixels, c)
+    z_ref, ok_ref = _numpy_robust_depth(depth, pixels, c)
+    plane = ok_ref & ~_median_accepts(depth, pixels, c)
+    assert plane.sum() >= 50
+    np.testing.assert_array_equal(ok, ok_ref)
+    np.testing.assert_allclose(z, z_ref, rtol=1e-9, atol=0)
+
+
+def _median_accepts(depth: np.ndarray, pixels: np.ndarray, c: FeaturesConfig) -> np.ndarray:
+    """Which windows the median's inlier test alone accepts (the plane path off)."""
+    off = c
+    n = pixels.shape[0]
+    h, w = depth.shape
+    r = off.depth_window_px
+    offsets = np.arange(-r, r + 1)
+    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
+    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
+    rr = np.clip(rows[:, None, None] + offsets[None, :, None], 0, h - 1)
+    cc = np.clip(cols[:, None, None] + offsets[None, None, :], 0, w - 1)
+    win = depth[rr, cc].reshape(n, -1).astype(np.float64)
+    valid = (win >= off.depth_min_m) & (win <= off.depth_max_m)
+    count = valid.sum(axis=1)
+    z = np.array([np.median(win[k, valid[k]]) if count[k] else np.nan for k in range(n)])
+    near = np.abs(win - z[:, None]) <= edge_threshold(z, off)[:, None]
+    enough = count >= off.depth_min_valid_fraction * win.shape[1]
+    return enough & ((near & valid).sum(axis=1) >= off.depth_inlier_fraction * count)

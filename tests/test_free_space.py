@@ -47,12 +47,24 @@ def test_in_front_of_the_first_surface_only_by_more_than_the_noise():
 
 
 def test_the_first_surface_is_where_its_camera_saw_it():
-    # The first depth was taken by a camera 0.5 m to the right of camera0 and turned 10 degrees.
-    T_c0_cr = se3.exp(np.r_[0.0, np.radians(10.0), 0.0, 0.5, 0.0, 0.0])
+    # The first depth was taken by a camera 0.1 m to the right of camera0, 0.4 m behind it and
+    # turned 5 degrees: a point on that surface is about 1.6 m from camera0, in front of the
+    # surface if it were read as seen from camera0.
+    T_c0_cr = se3.exp(np.r_[0.0, np.radians(5.0), 0.0, 0.1, 0.0, -0.4])
     space = FreeSpace(np.full((480, 640), 2.0, np.float32), INTR, T_c0_cr, 2, 0.03, 6.0, 1.5e-3)
     in_cr = np.array([_pixel_point(320, 240, 1.5), _pixel_point(320, 240, 2.0)])
     in_c0 = se3.transform_points(T_c0_cr, in_cr)
     np.testing.assert_array_equal(space.in_front(in_c0), [True, False])
+    wrong = FreeSpace(np.full((480, 640), 2.0, np.float32), INTR, np.eye(4), 2, 0.03, 6.0, 1.5e-3)
+    np.testing.assert_array_equal(wrong.in_front(in_c0), [True, True])
+
+
+def test_a_depth_edge_of_the_first_view_decides_nothing():
+    # A static point on the box's side of its edge, projected 3 px onto the wall by the camera's
+    # error, is not taken for one in front of the wall; 10 px away from the edge it is.
+    space = FreeSpace(_wall_and_box(), INTR, np.eye(4), 4, 0.03, 6.0, 1.5e-3)
+    points = np.array([_pixel_point(403, 240, 1.0), _pixel_point(410, 240, 1.0)])
+    np.testing.assert_array_equal(space.in_front(points), [False, True])
 
 
 def _coasting(body, rate_deg: float = 0.15) -> None:
