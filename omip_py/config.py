@@ -417,11 +417,13 @@ class RigidBodiesConfig:
     it lies in space that was seen empty, so it is on something that moved there -- a part that
     has stopped, whose features' motion cannot tell it from the static scene
     (``levels/free_space.py``)."""
-    free_space_window_px: int = 4
+    free_space_window_px: int = 2
     """Half side of the window the first surface is read over: a window with an invalid pixel,
     or whose depths span more than the margin (a depth edge of the first view), decides nothing,
-    so that a static point by such an edge, projected a few pixels off by the camera's error
-    (4 px: 0.45 degrees at 525 px focal length), is not taken for one in front."""
+    so that a static point by such an edge, projected a pixel or two off by the camera's error
+    (2 px: 0.2 degrees at 525 px focal length), is not taken for one in front. A wider window
+    decides less near the first view's edges: 4 px lost two of the tiny scenes' bars (a lid's
+    other face rising in front of its box's edges joined the static body)."""
     free_space_margin_m: float = 0.03
     """A point is in front of the first surface by at least this much (and a window of the
     first view is one surface when its depths span less)..."""
