@@ -88,9 +88,10 @@ def test_tiny_images():
         np.testing.assert_array_equal(trackable_mask(depth, c), _opencv_mask(depth, c))
 
 
-def _numpy_robust_depth(depth: np.ndarray, pixels: np.ndarray, c: FeaturesConfig):
+def _numpy_robust_depth(depth: np.ndarray, pixels: np.ndarray, c: FeaturesConfig,
+                        plane: bool = True):
     """The robust depth in numpy: the window's valid depths, their median, the share within the
-    edge threshold of it."""
+    edge threshold of it; with ``plane``, else a plane through the window."""
     n = pixels.shape[0]
     h, w = depth.shape
     r = c.depth_window_px
@@ -110,6 +111,8 @@ def _numpy_robust_depth(depth: np.ndarray, pixels: np.ndarray, c: FeaturesConfig
     near = np.abs(win - z[:, None]) <= edge_threshold(z, c)[:, None]
     enough = (count >= c.depth_min_valid_fraction * win.shape[1]) & (count > 0)
     ok = enough & (near.sum(axis=1) >= c.depth_inlier_fraction * count)
+    if not plane:
+        return np.where(ok, z, np.nan), ok
     side = offsets.size
     xs = np.broadcast_to(cc - cols[:, None, None], (n, side, side)).reshape(n, -1).astype(float)
     ys = np.broadcast_to(rr - rows[:, None, None], (n, side, side)).reshape(n, -1).astype(float)
@@ -261,27 +264,8 @@ def test_robust_depth_on_a_grazing_surface_with_outliers_is_the_numpy_one():
     c = FeaturesConfig()
     z, ok = robust_depth(depth, pixels, c)
     z_ref, ok_ref = _numpy_robust_depth(depth, pixels, c)
-    plane = ok_ref & ~_median_accepts(depth, pixels, c)
+    plane = ok_ref & ~_numpy_robust_depth(depth, pixels, c, plane=False)[1]
     assert plane.sum() >= 50
     np.testing.assert_array_equal(ok, ok_ref)
     np.testing.assert_allclose(z, z_ref, rtol=1e-9, atol=0)
 
-
-def _median_accepts(depth: np.ndarray, pixels: np.ndarray, c: FeaturesConfig) -> np.ndarray:
-    """Which windows the median's inlier test alone accepts (the plane path off)."""
-    off = c
-    n = pixels.shape[0]
-    h, w = depth.shape
-    r = off.depth_window_px
-    offsets = np.arange(-r, r + 1)
-    cols = np.clip(np.rint(pixels[:, 0]).astype(np.int64), 0, w - 1)
-    rows = np.clip(np.rint(pixels[:, 1]).astype(np.int64), 0, h - 1)
-    rr = np.clip(rows[:, None, None] + offsets[None, :, None], 0, h - 1)
-    cc = np.clip(cols[:, None, None] + offsets[None, None, :], 0, w - 1)
-    win = depth[rr, cc].reshape(n, -1).astype(np.float64)
-    valid = (win >= off.depth_min_m) & (win <= off.depth_max_m)
-    count = valid.sum(axis=1)
-    z = np.array([np.median(win[k, valid[k]]) if count[k] else np.nan for k in range(n)])
-    near = np.abs(win - z[:, None]) <= edge_threshold(z, off)[:, None]
-    enough = count >= off.depth_min_valid_fraction * win.shape[1]
-    return enough & ((near & valid).sum(axis=1) >= off.depth_inlier_fraction * count)
