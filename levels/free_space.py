@@ -59,16 +59,17 @@ class FreeSpace:
         spread = farthest - nearest
         nearest[spread > margin_m + sigmas * noise_coeff * nearest**2] = 0.0
         self._nearest = nearest
+        self._depth = np.where(d > 0, d, np.nan).astype(np.float32)
+        self._T_c0_cr = np.asarray(T_c0_cr, dtype=float).copy()
         self._intrinsics = intrinsics
         self._T_cr_c0 = np.linalg.inv(np.asarray(T_c0_cr, dtype=float))
         self._margin, self._sigmas, self._coeff = float(margin_m), float(sigmas), float(noise_coeff)
 
-    def in_front(self, points_c0: np.ndarray) -> np.ndarray:
-        """(N,) bool: which points (N, 3) in camera0 lie in front of the first surface."""
-        p = np.asarray(points_c0, dtype=float)
-        out = np.zeros(len(p), bool)
-        if len(p) == 0:
-            return out
+    def _pixels(self, points_c0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray]:
+        """The first view's pixel (u, v) (N,) of points (N, 3) in camera0, their depth there,
+        and whether they project into it."""
+        p = np.asarray(points_c0, dtype=float).reshape(-1, 3)
         q = p @ self._T_cr_c0[:3, :3].T + self._T_cr_c0[:3, 3]
         intr = self._intrinsics
         h, w = self._nearest.shape
@@ -78,8 +79,31 @@ class FreeSpace:
         u = np.rint(intr.fx * q[:, 0] / zs + intr.cx)
         v = np.rint(intr.fy * q[:, 1] / zs + intr.cy)
         ok &= (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        return np.where(ok, u, 0).astype(np.int64), np.where(ok, v, 0).astype(np.int64), z, ok
+
+    def surface_points(self, points_c0: np.ndarray) -> np.ndarray:
+        """The first surface (N, 3), in camera0, along the first view's rays through the points
+        (N, 3): where what is in front of it now was seen behind; NaN where that view had no
+        depth or does not see them."""
+        u, v, _, ok = self._pixels(points_c0)
+        out = np.full((len(u), 3), np.nan)
+        if not ok.any():
+            return out
+        z = self._depth[v[ok], u[ok]].astype(float)
+        intr = self._intrinsics
+        q = np.stack([(u[ok] - intr.cx) / intr.fx * z, (v[ok] - intr.cy) / intr.fy * z, z], 1)
+        out[ok] = q @ self._T_c0_cr[:3, :3].T + self._T_c0_cr[:3, 3]
+        return out
+
+    def in_front(self, points_c0: np.ndarray) -> np.ndarray:
+        """(N,) bool: which points (N, 3) in camera0 lie in front of the first surface."""
+        p = np.asarray(points_c0, dtype=float)
+        out = np.zeros(len(p), bool)
+        if len(p) == 0:
+            return out
+        u, v, z, ok = self._pixels(p)
         idx = np.flatnonzero(ok)
-        surface = self._nearest[v[idx].astype(np.int64), u[idx].astype(np.int64)].astype(float)
+        surface = self._nearest[v[idx], u[idx]].astype(float)
         limit = surface - (self._margin + self._sigmas * self._coeff * surface**2)
         out[idx] = (surface > 0) & (z[idx] < limit)
         return out

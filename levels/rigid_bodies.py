@@ -51,6 +51,16 @@ from omip_py.estimator import (
 from omip_py.levels.camera_depth import DepthReference, make_reference, refine_camera
 from omip_py.levels.camera_depth import warm_up as warm_up_depth
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
+from omip_py.levels.depth_faces import (
+    Face,
+    FaceTrack,
+    FrontView,
+    dilate,
+    find_faces,
+    front_view,
+    measure_faces,
+    rest_motion,
+)
 from omip_py.levels.free_space import FreeSpace
 from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
@@ -68,8 +78,10 @@ from omip_py.levels.rigid_bodies_static import (
     fit_camera_pose,
 )
 from omip_py.levels.rigid_bodies_tracking import (
+    SURFACE_POINTS,
     Body,
     correct_body,
+    correct_face,
     predicted_pose,
     reset_covariance,
 )
@@ -159,6 +171,7 @@ class RigidBodyLevel:
         # would otherwise depend on how many samples the camera happened to draw before it).
         self._camera_rng = np.random.default_rng(_stream(c.seed, 0))
         self._birth_rng = np.random.default_rng(_stream(c.seed, 1))
+        self._face_rng = np.random.default_rng(_stream(c.seed, 3))
         self._body_rngs: dict[int, np.random.Generator] = {}
         self._history = FeatureHistory(c.history_frames)
         self._stamps: dict[int, float] = {}
@@ -222,6 +235,10 @@ class RigidBodyLevel:
             self._free_space = FreeSpace(view.depth, view.intrinsics, T_cam,
                                          c.free_space_window_px, c.free_space_margin_m,
                                          c.free_space_sigmas, c.camera_depth_noise_coeff)
+        front = None
+        if (self.config.depth_faces and self._free_space is not None and measured
+                and view is not None and self._frame is not None):
+            front = front_view(view, T_cam, self._free_space, self.config)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
         C = R_cam @ np.asarray(features.covariances, dtype=float) @ R_cam.T
@@ -237,11 +254,17 @@ class RigidBodyLevel:
         else:
             self._correct_static(row, z, C, np.asarray(features.off_prediction, bool))
             for body in self._bodies:
-                self._correct_body(body, k, row, z, C, prediction, dt)
+                if body.face is not None and len(body.members) < self.config.min_features:
+                    self._correct_face(body, k, front, prediction, dt)
+                else:
+                    self._correct_body(body, k, row, z, C, prediction, dt)
+                    self._refresh_face(body, k, front)
             self._review_members()
             self._retire()
             self._assign_free(k, ids, prediction, measured)
             self._segment_and_birth(k, ids, z, C)
+            if front is not None:
+                self._face_births(k, front, features, row, z)
 
         self._note_rest(k)
         self._frame, self._stamp = k, stamp
@@ -325,6 +348,29 @@ class RigidBodyLevel:
             body, k, rows, z, C, prediction, dt, self._noise, self._body_rng(body.id), self.config
         )
         self._note_freed(freed, body.id)
+
+    def _correct_face(
+        self,
+        body: Body,
+        k: int,
+        front: FrontView | None,
+        prediction: BodyPrediction | None,
+        dt: float,
+    ) -> None:
+        claimed = None if front is None else np.zeros(front.front.shape, bool)
+        correct_face(body, k, front, claimed, prediction, dt, self._noise,
+                     self._body_rng(body.id), self.config)
+
+    def _refresh_face(self, body: Body, k: int, front: FrontView | None) -> None:
+        """Keep the footprint of a body founded on its depth while its features measure it,
+        so that its faces are found again when they no longer can."""
+        if body.face is None or front is None:
+            return
+        body.face_measured = False
+        found = measure_faces(body.face, body.est.pose, front, np.zeros(front.front.shape, bool),
+                              self.config, self._body_rng(body.id))
+        if found is not None:
+            body.face.footprint, body.face.last_frame = found[0].inliers, k
 
     def _body_rng(self, body_id: int) -> np.random.Generator:
         rng = self._body_rngs.get(body_id)
@@ -557,6 +603,79 @@ class RigidBodyLevel:
         self._next_id += 1
         self._bodies.append(body)
 
+    def _face_births(
+        self, k: int, front: FrontView, features: FeatureSet, row: _FrameRows, z: np.ndarray
+    ) -> None:
+        """Found bodies on the regions in front of the first surface that are planes and that
+        no body claims: not a body's footprint, fewer than ``face_claim_features`` features of
+        a moving body, and fewer than ``min_features`` features in all (those the segmenter
+        founds from their motion). The body starts at the identity (camera0 at this frame) and
+        takes the free and static features on its planes."""
+        c = self.config
+        shape = front.front.shape
+        claimed = np.zeros(shape, bool)
+        held = np.zeros(shape, np.int64)
+        pixels = np.asarray(features.pixels, dtype=float)
+        for body in self._bodies:
+            if body.face is not None:
+                claimed |= dilate(body.face.footprint, c.face_search_samples)
+            rows = row.of(body.members.ids)
+            i, j, ok = front.cell(pixels[rows])
+            np.add.at(held, (i[ok], j[ok]), 1)
+        every = np.zeros(shape, np.int64)
+        i, j, ok = front.cell(pixels)
+        np.add.at(every, (i[ok], j[ok]), 1)
+        fits = find_faces(front, claimed, c, self._face_rng, held=held, every=every)
+        ids = np.asarray(features.ids, np.int64)
+        for fit in fits:
+            moving = np.concatenate([b.members.ids for b in self._bodies]
+                                    or [np.zeros(0, np.int64)])
+            cand = np.flatnonzero(~isin_ids(ids, moving))
+            i, j, ok = front.cell(pixels[cand])
+            on = ok & dilate(fit.inliers, 1)[i, j]
+            P = z[cand]
+            gap = np.min(np.abs(P @ fit.normals.T - fit.offsets), axis=1)
+            depth = np.asarray(features.points, dtype=float)[cand, 2]
+            on &= gap <= c.face_plane_sigmas * (c.camera_depth_noise_coeff * depth**2
+                                                + c.feature_model_std_m)
+            member_ids = ids[cand[on]]
+            self._static.keep(~isin_ids(self._static.ids, member_ids))
+            # The body's frame is camera0 at rest when the first surface behind it tells its
+            # motion from there (its pose then unknown before this frame, and held at rest),
+            # else camera0 at this frame.
+            A = rest_motion(fit, self._free_space.surface_points(fit.points), c,
+                            self._face_rng) if self._free_space is not None else None
+            first, poses, tracked_from = k, {k: np.eye(4)}, -1
+            if A is not None:
+                first, poses, tracked_from = k - 1, {k - 1: np.eye(4), k: A}, k
+            else:
+                A = np.eye(4)
+            A_inv = se3.inverse(A)
+            points_b = se3.transform_points(A_inv, P[on])
+            centre = se3.transform_points(A_inv, fit.points.mean(axis=0)[None])[0]
+            sample = fit.points[::max(1, len(fit.points) // SURFACE_POINTS)][:SURFACE_POINTS]
+            sample = se3.transform_points(A_inv, sample)
+            faces = []
+            for n, m in zip(fit.normals, fit.centres, strict=True):
+                n_b = A_inv[:3, :3] @ n
+                m_b = se3.transform_points(A_inv, m[None])[0]
+                faces.append(Face(n_b, float(n_b @ m_b), m_b))
+            body = Body(
+                id=self._next_id,
+                first_frame=first,
+                est=BodyEstimate(A, np.zeros(6), self._reset_cov(centre)),
+                members=Members(),
+                poses=poses,
+                last_free_frame=k,
+                tracked_from=tracked_from,
+                face=FaceTrack(faces, fit.inliers, centre, k, sample),
+                face_measured=True,
+            )
+            body.surface = sample.copy()
+            body.add_members(member_ids, points_b)
+            self._next_id += 1
+            self._bodies.append(body)
+
     def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
         """The retired body on whose surface most of these points (K, 3) lie at ``frame``
         (camera0), and its pose then; or None. The surface is where the body was last seen or,
@@ -659,6 +778,7 @@ class RigidBodyLevel:
             n = len(b.members)
             observed = b.measured and (
                 n >= self.config.min_features or b.along_joint
+                or (b.face_measured and b.face is not None and b.face.confirmed)
                 or (n >= self.config.keep_features and (b.articulated or b.supported)))
             if not observed and not b.articulated:
                 continue

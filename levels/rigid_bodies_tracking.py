@@ -9,6 +9,14 @@ import numpy as np
 
 from omip_py.config import RigidBodiesConfig
 from omip_py.estimator import BodyPrediction
+from omip_py.levels.depth_faces import (
+    FaceTrack,
+    FrontView,
+    face_covariance,
+    least_motion,
+    measure_faces,
+    observed_twist,
+)
 from omip_py.levels.rigid_bodies_membership import Members
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
@@ -18,6 +26,7 @@ from omip_py.models.small_arrays import median, row_norms
 __all__ = [
     "Body",
     "correct_body",
+    "correct_face",
     "predicted_pose",
     "reset_covariance",
     "select_hypothesis",
@@ -72,6 +81,11 @@ class Body:
     surface: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Body-frame coordinates of features it has held (the latest ``SURFACE_POINTS``): where to
     recognise the part when it comes back after its retirement."""
+    face: FaceTrack | None = None
+    """Its faces, for a body founded on its depth (``levels/depth_faces.py``): measured by them
+    while it holds fewer than ``min_features``."""
+    face_measured: bool = False
+    """Whether its faces measured its pose at the last frame."""
 
     def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
         """Add members: ids (K,) at body-frame coordinates (K, 3)."""
@@ -168,6 +182,62 @@ def correct_body(
     body.last_free_frame = k
     body.measured = True
     return _hold(body, k, inl, zb, c)
+
+
+def correct_face(
+    body: Body,
+    k: int,
+    view: FrontView | None,
+    claimed: np.ndarray | None,
+    prediction: BodyPrediction | None,
+    dt: float,
+    noise: MotionNoise,
+    rng: np.random.Generator,
+    config: RigidBodiesConfig,
+) -> bool:
+    """Correct a body founded on its depth with frame k's samples in front (``view``, None when
+    the camera was not measured; ``claimed`` (h, w): samples other bodies hold): predicted (by
+    level 3 where it predicts the body, else at constant velocity), then laid on the planes of
+    its region (``levels/depth_faces.py``). Returns whether the faces measured it; unmeasured,
+    it is coasted and counted low."""
+    c, face = config, body.face
+    assert face is not None
+    body.articulated = prediction is not None and body.id in prediction.generators
+    body.along_joint = body.measured = body.face_measured = False
+    if prediction is not None and body.articulated:
+        body.joint_twist = prediction.generators[body.id]
+    if prediction is not None and body.id in prediction.poses:
+        pred = body_ekf.predict_to_pose(body.est, prediction.poses[body.id], dt, noise,
+                                        prediction.covariances.get(body.id))
+        body.winner = "kinematic"
+    else:
+        pred = body_ekf.predict_constant_velocity(body.est, dt, noise, face.centre_b)
+        body.winner = "constant_velocity"
+    found = None if view is None or claimed is None else measure_faces(
+        face, pred.pose, view, claimed, c, rng)
+    if found is None:
+        body.est = pred
+        body.poses[k] = pred.pose
+        body.low_frames += 1
+        return False
+    fit, pairs = found
+    T, H = least_motion(face, pred.pose, fit, pairs, c)
+    twist = observed_twist(se3.log(se3.inverse(body.est.pose) @ T) / dt, T, face.centre_b, H)
+    body.est = BodyEstimate(T, twist, face_covariance(T, face.centre_b, H, c))
+    body.poses[k] = T
+    for f in [f for f in body.poses if f < k - c.history_frames]:
+        del body.poses[f]
+    face.footprint, face.last_frame = fit.inliers, k
+    body.seen = (k, T)
+    body.measured = body.supported = body.face_measured = True
+    if not face.confirmed:
+        shift = float(np.linalg.norm(se3.transform_points(T, face.centre_b[None])[0]
+                                     - face.centre_b))
+        face.confirmed = (shift >= c.birth_min_translation_m
+                          or np.degrees(se3.rotation_angle(T)) >= c.birth_min_rotation_deg)
+    # an unconfirmed body is retired as one below its minimum is
+    body.low_frames = 0 if face.confirmed else body.low_frames + 1
+    return True
 
 
 def _hold(body: Body, k: int, inl: np.ndarray, zb: np.ndarray, config: RigidBodiesConfig

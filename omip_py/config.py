@@ -429,6 +429,41 @@ class RigidBodiesConfig:
     first view is one surface when its depths span less)..."""
     free_space_sigmas: float = 6.0
     """... plus this many depth-noise standard deviations (``camera_depth_noise_coeff``)."""
+    depth_faces: bool = True
+    """Found and track bodies on their depth where their texture gives too few features
+    (``levels/depth_faces.py``): a region of depth samples in front of the first surface
+    (``free_space``) that no body claims and that lies on planes is a moving part; each frame
+    the planes of its region measure its pose, the least motion that lays its faces on them."""
+    face_step_px: int = 4
+    """Pixels between the depth samples the faces are sought and measured on (4: 160 x 120 at
+    640 x 480)."""
+    face_min_samples: int = 150
+    """A region of at least this many samples in front founds a body (150 at 4 px: 2,400
+    pixels, 0.8 % of a 640 x 480 image)."""
+    face_keep_samples: int = 30
+    """A body's region measures its pose with at least this many samples on its planes, and a
+    plane holds at least this many."""
+    face_plane_share: float = 0.7
+    """At least this share of a region's samples lies on its planes (up to three: a box's front
+    and sides); a hand or a crumpled cloth does not make a face."""
+    face_plane_sigmas: float = 3.0
+    """A sample is on a plane within this many of its depth noise (``camera_depth_noise_coeff``
+    and ``feature_model_std_m``)."""
+    face_search_samples: int = 4
+    """A body's region is sought among the regions in front that overlap its last footprint
+    widened by this many samples (16 px at 4 px: a part turning or sliding fast)."""
+    face_match_deg: float = 8.0
+    """A face is found again in a plane within this angle of where the prediction puts it (a
+    door turning 90 degrees a second turns 3 degrees a frame)..."""
+    face_match_m: float = 0.05
+    """... among the samples within this distance (plus their noise) of the predicted plane."""
+    face_rest_max_deg: float = 60.0
+    """A body founded on its depth starts at rest, on the first surface behind its samples
+    (its motion until then, the least one from that plane to its own), when that surface is one
+    plane within this angle of its own; else at its founding."""
+    face_claim_features: int = 3
+    """A region in front holding this many features of a body is that body's: no new body is
+    founded on it."""
 
 
 # ---------------------------------------------------------------------------------------------
