@@ -57,6 +57,8 @@ __all__ = [
 _RANSAC_ITERATIONS = 64
 """Plane hypotheses per plane sought; with half the samples on the plane, 64 draws of three
 miss it with probability (1 - 1/8)^64 < 1e-3."""
+_SCORED = 400
+"""Samples a plane hypothesis is scored on."""
 _MAX_PLANES = 3
 """Planes sought per region: a box's front and two sides."""
 _LEAST_MOTION_STEPS = 3
@@ -163,32 +165,20 @@ def front_view(
 ) -> FrontView:
     """The samples of a frame (camera pose ``T_c0_ck``) on the face grid, in camera0."""
     step = config.face_step_px
-    depth = np.asarray(view.depth, dtype=np.float32)
-    h, w = depth.shape
-    v, u = np.mgrid[step // 2:h:step, step // 2:w:step]
-    z = depth[v, u].astype(float)
-    z = np.where(np.isfinite(z) & (z > 0), z, np.nan)
-    K = view.intrinsics
-    p = np.dstack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z])
-    shape = p.shape[:2]
-    flat = p.reshape(-1, 3)
-    valid = np.isfinite(flat[:, 2])
-    pc0 = np.full(flat.shape, np.nan)
-    pc0[valid] = se3.transform_points(np.asarray(T_c0_ck, float), flat[valid])
-    ahead = np.zeros(len(flat), bool)
-    ahead[valid] = free_space.in_front(pc0[valid])
+    points, ahead = free_space.grid(view.depth, view.intrinsics, T_c0_ck, step)
+    valid = np.isfinite(points[..., 2])
     # A sample counts as in front when most of its eight neighbours are, not by its own depth:
     # chosen by its own noise, the samples by the border of a region (where the part is just
     # in front) would be those whose noise brought them forward, and a plane fitted to a thin
     # region -- a door that has just begun to open -- would tilt by ten degrees or more.
     ring = np.ones((3, 3), np.float32)
     ring[1, 1] = 0.0
-    near = cv2.filter2D(ahead.reshape(shape).astype(np.float32), -1, ring,
-                        borderType=cv2.BORDER_CONSTANT)
-    front = (near >= 4.5) & valid.reshape(shape)
-    sigma = config.camera_depth_noise_coeff * np.nan_to_num(z, nan=0.0) ** 2
-    return FrontView(pc0.reshape(*shape, 3), front, step,
-                     sigma + config.feature_model_std_m)
+    near = cv2.filter2D(ahead.astype(np.float32), -1, ring, borderType=cv2.BORDER_CONSTANT)
+    front = (near >= 4.5) & valid
+    z = np.asarray(view.depth, dtype=float)[step // 2::step, step // 2::step]
+    z = np.where(valid, z, 0.0)
+    sigma = config.camera_depth_noise_coeff * z**2 + config.feature_model_std_m
+    return FrontView(points, front, step, sigma)
 
 
 def _regions(mask: np.ndarray, least: int) -> list[np.ndarray]:
@@ -227,8 +217,11 @@ def _ransac_plane(
     if not good.any():
         return None
     n, a = n[good] / norm[good, None], a[good]
-    dist = np.abs((P[None] - a[:, None]) @ n[..., None])[..., 0]  # (hypotheses, K)
-    inl = dist[int(np.argmax((dist <= tol[None]).sum(axis=1)))] <= tol
+    # scored on a subset: the support's share is known to a few per cent from a few hundred
+    score = rng.choice(len(P), _SCORED, replace=False) if len(P) > _SCORED else slice(None)
+    dist = np.abs((P[score][None] - a[:, None]) @ n[..., None])[..., 0]  # (hypotheses, K)
+    best = int(np.argmax((dist <= tol[score][None]).sum(axis=1)))
+    inl = np.abs((P - a[best]) @ n[best]) <= tol
     for _ in range(2):
         if inl.sum() < 3:
             return None

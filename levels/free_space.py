@@ -20,9 +20,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from omip_py.compiled import compiled
 from omip_py.estimator import CameraIntrinsics
 
-__all__ = ["FreeSpace"]
+__all__ = ["FreeSpace", "warm_up"]
 
 
 class FreeSpace:
@@ -107,3 +108,64 @@ class FreeSpace:
         limit = surface - (self._margin + self._sigmas * self._coeff * surface**2)
         out[idx] = (surface > 0) & (z[idx] < limit)
         return out
+
+    def grid(
+        self, depth: np.ndarray, intrinsics: CameraIntrinsics, T_c0_ck: np.ndarray, step: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every ``step``-th pixel of a depth image (H, W) seen from ``T_c0_ck``: its point
+        (h, w, 3) in camera0 (NaN where invalid) and whether it lies in front of the first
+        surface (h, w) (``in_front``, in one compiled pass)."""
+        d = np.ascontiguousarray(depth, dtype=np.float32)
+        half = step // 2
+        h, w = (d.shape[0] - half + step - 1) // step, (d.shape[1] - half + step - 1) // step
+        points = np.empty((h, w, 3))
+        ahead = np.zeros((h, w), np.bool_)
+        K0, K = self._intrinsics, intrinsics
+        _grid(d, step, K.fx, K.fy, K.cx, K.cy, np.asarray(T_c0_ck, dtype=float), self._T_cr_c0,
+              self._nearest, K0.fx, K0.fy, K0.cx, K0.cy, self._margin, self._sigmas, self._coeff,
+              points, ahead)
+        return points, ahead
+
+
+@compiled()
+def _grid(depth: np.ndarray, step: int, fx: float, fy: float, cx: float, cy: float,
+          T: np.ndarray, T_r: np.ndarray, nearest: np.ndarray, fx0: float, fy0: float,
+          cx0: float, cy0: float, margin: float, sigmas: float, coeff: float,
+          points: np.ndarray, ahead: np.ndarray) -> None:
+    """``FreeSpace.grid``'s pass: back-projected, carried into camera0 (T), into the first
+    camera (T_r) and tested against its surface (``nearest``) as ``in_front`` does."""
+    h, w = ahead.shape
+    H, W = nearest.shape
+    half = step // 2
+    for i in range(h):
+        v = half + i * step
+        for j in range(w):
+            u = half + j * step
+            z = depth[v, u]
+            if not (z > 0.0) or not np.isfinite(z):
+                points[i, j, 0] = points[i, j, 1] = points[i, j, 2] = np.nan
+                continue
+            x, y = (u - cx) / fx * z, (v - cy) / fy * z
+            p0 = T[0, 0] * x + T[0, 1] * y + T[0, 2] * z + T[0, 3]
+            p1 = T[1, 0] * x + T[1, 1] * y + T[1, 2] * z + T[1, 3]
+            p2 = T[2, 0] * x + T[2, 1] * y + T[2, 2] * z + T[2, 3]
+            points[i, j, 0], points[i, j, 1], points[i, j, 2] = p0, p1, p2
+            q0 = T_r[0, 0] * p0 + T_r[0, 1] * p1 + T_r[0, 2] * p2 + T_r[0, 3]
+            q1 = T_r[1, 0] * p0 + T_r[1, 1] * p1 + T_r[1, 2] * p2 + T_r[1, 3]
+            q2 = T_r[2, 0] * p0 + T_r[2, 1] * p1 + T_r[2, 2] * p2 + T_r[2, 3]
+            if q2 <= 1e-6:
+                continue
+            uu = np.rint(fx0 * q0 / q2 + cx0)
+            vv = np.rint(fy0 * q1 / q2 + cy0)
+            if uu < 0 or uu > W - 1 or vv < 0 or vv > H - 1:
+                continue
+            surface = float(nearest[int(vv), int(uu)])
+            if surface > 0.0 and q2 < surface - (margin + sigmas * coeff * surface * surface):
+                ahead[i, j] = True
+
+
+def warm_up() -> None:
+    """Compile the grid pass (on disk once; in each new process otherwise)."""
+    _grid(np.ones((4, 4), np.float32), 2, 1.0, 1.0, 1.0, 1.0, np.eye(4), np.eye(4),
+          np.ones((4, 4), np.float32), 1.0, 1.0, 1.0, 1.0, 0.03, 6.0, 1e-3,
+          np.empty((2, 2, 3)), np.zeros((2, 2), np.bool_))

@@ -62,6 +62,7 @@ from omip_py.levels.depth_faces import (
     rest_motion,
 )
 from omip_py.levels.free_space import FreeSpace
+from omip_py.levels.free_space import warm_up as warm_up_free_space
 from omip_py.levels.ids import isin_ids
 from omip_py.levels.rigid_bodies_birth import Birth, find_births, link_distance
 from omip_py.levels.rigid_bodies_membership import (
@@ -196,6 +197,7 @@ class RigidBodyLevel:
         warm_up_tracks()
         warm_up_camera()
         warm_up_depth()
+        warm_up_free_space()
 
     # -----------------------------------------------------------------------------------------
     # correct
@@ -236,8 +238,10 @@ class RigidBodyLevel:
                                          c.free_space_window_px, c.free_space_margin_m,
                                          c.free_space_sigmas, c.camera_depth_noise_coeff)
         front = None
+        births = k % self.config.segment_every == 0
         if (self.config.depth_faces and self._free_space is not None and measured
-                and view is not None and self._frame is not None):
+                and view is not None and self._frame is not None
+                and (births or any(b.face is not None for b in self._bodies))):
             front = front_view(view, T_cam, self._free_space, self.config)
         R_cam = T_cam[:3, :3]
         z = se3.transform_points(T_cam, features.points)
@@ -263,7 +267,7 @@ class RigidBodyLevel:
             self._retire()
             self._assign_free(k, ids, prediction, measured)
             self._segment_and_birth(k, ids, z, C)
-            if front is not None:
+            if front is not None and births:
                 self._face_births(k, front, features, row, z)
 
         self._note_rest(k)
