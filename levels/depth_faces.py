@@ -202,11 +202,13 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _ransac_plane(
-    P: np.ndarray, tol: np.ndarray, need: int, rng: np.random.Generator
+    P: np.ndarray, tol: np.ndarray, need: int, rng: np.random.Generator, sigmas: float,
+    rms: float,
 ) -> tuple[np.ndarray, float, np.ndarray] | None:
     """The plane (normal, offset, inlier mask (K,)) of most of the points P (K, 3) within their
-    tolerances tol (K,): RANSAC over three-point planes, refitted twice on its inliers; None
-    when it holds fewer than ``need``."""
+    tolerances tol (K,, ``sigmas`` of their noise): RANSAC over three-point planes, refitted
+    twice on its inliers; None when it holds fewer than ``need`` or its inliers' RMS distance
+    exceeds ``rms`` times their noise's."""
     if len(P) < max(need, 3):
         return None
     draws = rng.integers(0, len(P), (_RANSAC_ITERATIONS, 3))
@@ -230,6 +232,11 @@ def _ransac_plane(
     if inl.sum() < max(need, 3):
         return None
     normal, offset = _plane(P[inl])
+    # A plane's samples scatter as their noise does; a curved surface cut by the tolerance
+    # fills its band evenly (a ball's cap: 1.7 times the noise at three sigmas).
+    if np.sqrt(np.mean((P[inl] @ normal - offset) ** 2)) > rms * np.sqrt(np.mean(
+            (tol[inl] / sigmas) ** 2)):
+        return None
     return normal, offset, inl
 
 
@@ -246,7 +253,8 @@ def _planes(
     need = max(c.face_keep_samples, int(np.ceil(0.1 * len(points))))
     for _ in range(_MAX_PLANES):
         idx = np.flatnonzero(left)
-        found = _ransac_plane(points[idx], tol[idx], need, rng)
+        found = _ransac_plane(points[idx], tol[idx], need, rng, c.face_plane_sigmas,
+                              c.face_plane_rms)
         if found is None:
             break
         normal, offset, inl = found
@@ -398,7 +406,8 @@ def measure_faces(
         n_p = R @ face.normal_b
         d_p = face.offset_b + float(n_p @ t)
         idx = np.flatnonzero(left & (np.abs(points @ n_p - d_p) <= c.face_match_m + tol))
-        found = _ransac_plane(points[idx], tol[idx], c.face_keep_samples, rng)
+        found = _ransac_plane(points[idx], tol[idx], c.face_keep_samples, rng,
+                              c.face_plane_sigmas, c.face_plane_rms)
         if found is None or float(found[0] @ n_p) < limit:
             continue
         mask = np.zeros(len(points), bool)
@@ -465,9 +474,10 @@ def least_motion(
 def rest_motion(
     fit: FaceFit, rest: np.ndarray, config: RigidBodiesConfig, rng: np.random.Generator
 ) -> np.ndarray | None:
-    """The motion (4, 4, camera0) of a new body from rest to its founding: the least motion
-    that takes the first surface behind its samples (``rest`` (K, 3), NaN where the first view
-    did not see them; ``FreeSpace.surface_points``) onto its largest plane. A part that came
+    """The motion (4, 4, camera0) of a new body from rest to its founding: the turn about
+    their line of intersection (``_turn_between``) that takes the first surface behind its
+    samples (``rest`` (K, 3), NaN where the first view did not see them;
+    ``FreeSpace.surface_points``) onto its largest plane. A part that came
     in front of the first surface was, before it moved, that surface itself: a door or a lid
     on its frame, a drawer's front flush with its cabinet. None when the surface behind is not
     one plane (``face_plane_share`` of the samples) or turns more than ``face_rest_max_deg``
@@ -479,18 +489,32 @@ def rest_motion(
     R = rest[ok]
     sigma = c.camera_depth_noise_coeff * np.sum(R**2, axis=1) + c.feature_model_std_m
     found = _ransac_plane(R, c.face_plane_sigmas * sigma,
-                          int(np.ceil(c.face_plane_share * len(R))), rng)
+                          int(np.ceil(c.face_plane_share * len(R))), rng, c.face_plane_sigmas,
+                          c.face_plane_rms)
     if found is None:
         return None
     n_r, d_r, inl = found
     p = int(np.argmax(fit.counts))
     if float(n_r @ fit.normals[p]) < np.cos(np.radians(c.face_rest_max_deg)):
         return None
-    centre = R[inl].mean(axis=0)
-    track = FaceTrack([Face(n_r, d_r, centre)], np.zeros(fit.inliers.shape, bool), centre, -1,
-                      R[inl])
-    T, _ = least_motion(track, np.eye(4), fit, [(p, 0)], c)
-    return T
+    return _turn_between(n_r, d_r, fit.normals[p], float(fit.offsets[p]))
+
+
+def _turn_between(n_a: np.ndarray, d_a: float, n_b: np.ndarray, d_b: float) -> np.ndarray:
+    """The motion (4, 4) that takes plane a onto plane b (normal, offset) turning about their
+    line of intersection: the exact motion of a face whose hinge lies in it, where the least
+    motion about the face's centre, over a turn of 15 degrees at 35 cm from the hinge, slides
+    it 12 mm along itself. Planes within a degree of parallel: the shift along the normal."""
+    axis = np.cross(n_a, n_b)
+    s = float(np.linalg.norm(axis))
+    if s < np.sin(np.radians(1.0)):
+        return se3.make_pose(t=(d_b - d_a * float(n_a @ n_b)) * n_b)
+    axis /= s
+    angle = float(np.arctan2(s, float(n_a @ n_b)))
+    # the point of the line nearest the origin: on both planes, along the span of the normals
+    A = np.stack([n_a, n_b])
+    q = A.T @ np.linalg.solve(A @ A.T, np.array([d_a, d_b]))
+    return se3.exp(np.concatenate([axis, -np.cross(axis, q)]) * angle)
 
 
 def observed_twist(

@@ -449,6 +449,10 @@ class RigidBodiesConfig:
     face_plane_sigmas: float = 3.0
     """A sample is on a plane within this many of its depth noise (``camera_depth_noise_coeff``
     and ``feature_model_std_m``)."""
+    face_plane_rms: float = 1.0
+    """... and the RMS of their distances to it is at most this many times that of their noise:
+    a plane's samples scatter as their noise does (about half of it: the noise includes
+    ``feature_model_std_m``), a ball's cap cut by the tolerance fills its band (1.7 times)."""
     face_search_samples: int = 4
     """A body's region is sought among the regions in front that overlap its last footprint
     widened by this many samples (16 px at 4 px: a part turning or sliding fast)."""
