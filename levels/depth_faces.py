@@ -202,13 +202,19 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _ransac_plane(
-    P: np.ndarray, tol: np.ndarray, need: int, rng: np.random.Generator, sigmas: float,
-    rms: float,
+    P: np.ndarray, sigma: np.ndarray, need: int, rng: np.random.Generator,
+    config: RigidBodiesConfig,
 ) -> tuple[np.ndarray, float, np.ndarray] | None:
-    """The plane (normal, offset, inlier mask (K,)) of most of the points P (K, 3) within their
-    tolerances tol (K,, ``sigmas`` of their noise): RANSAC over three-point planes, refitted
-    twice on its inliers; None when it holds fewer than ``need`` or its inliers' RMS distance
-    exceeds ``rms`` times their noise's."""
+    """The plane (normal, offset, inlier mask (K,)) of most of the points P (K, 3) of depth
+    noise sigma (K,, with ``feature_model_std_m``): RANSAC over three-point planes, the inliers
+    within ``face_plane_sigmas`` of their noise; None when it holds fewer than ``need`` or
+    their RMS distance exceeds ``face_plane_rms`` times their noise's.
+
+    The plane itself is fitted on the inliers within ``face_fit_sigmas`` of the depth noise
+    alone: the tolerance takes in what lies a centimetre or two off the face at a few metres
+    (a handle, a frame the face stands proud of), which would tilt it by degrees."""
+    c = config
+    tol = c.face_plane_sigmas * sigma
     if len(P) < max(need, 3):
         return None
     draws = rng.integers(0, len(P), (_RANSAC_ITERATIONS, 3))
@@ -224,18 +230,23 @@ def _ransac_plane(
     dist = np.abs((P[score][None] - a[:, None]) @ n[..., None])[..., 0]  # (hypotheses, K)
     best = int(np.argmax((dist <= tol[score][None]).sum(axis=1)))
     inl = np.abs((P - a[best]) @ n[best]) <= tol
-    for _ in range(2):
+    tight = c.face_fit_sigmas * np.maximum(sigma - c.feature_model_std_m, 1e-3)
+    for _ in range(3):
         if inl.sum() < 3:
             return None
         normal, offset = _plane(P[inl])
-        inl = np.abs(P @ normal - offset) <= tol
+        r = np.abs(P @ normal - offset)
+        inl = r <= tol
+        core = inl & (r <= tight)
+        if core.sum() >= 3:
+            normal, offset = _plane(P[core])
+            inl = np.abs(P @ normal - offset) <= tol
     if inl.sum() < max(need, 3):
         return None
-    normal, offset = _plane(P[inl])
     # A plane's samples scatter as their noise does; a curved surface cut by the tolerance
     # fills its band evenly (a ball's cap: 1.7 times the noise at three sigmas).
-    if np.sqrt(np.mean((P[inl] @ normal - offset) ** 2)) > rms * np.sqrt(np.mean(
-            (tol[inl] / sigmas) ** 2)):
+    r = P[inl] @ normal - offset
+    if np.sqrt(np.mean(r**2)) > c.face_plane_rms * np.sqrt(np.mean(sigma[inl] ** 2)):
         return None
     return normal, offset, inl
 
@@ -246,15 +257,13 @@ def _planes(
     """Planes (normal, offset, inlier mask (K,)) among points (K, 3) with depth noise sigma (K,):
     sequential RANSAC while a plane holds a tenth of them and at least ``face_keep_samples``."""
     c = config
-    tol = c.face_plane_sigmas * sigma
     left = np.ones(len(points), bool)
     out: list[tuple[np.ndarray, float, np.ndarray]] = []
     # a plane holds at least a tenth of the region: a box's side, not a stray patch
     need = max(c.face_keep_samples, int(np.ceil(0.1 * len(points))))
     for _ in range(_MAX_PLANES):
         idx = np.flatnonzero(left)
-        found = _ransac_plane(points[idx], tol[idx], need, rng, c.face_plane_sigmas,
-                              c.face_plane_rms)
+        found = _ransac_plane(points[idx], sigma[idx], need, rng, c)
         if found is None:
             break
         normal, offset, inl = found
@@ -310,20 +319,16 @@ def _fit(region: np.ndarray, view: FrontView, config: RigidBodiesConfig,
 
 def find_faces(
     view: FrontView, claimed: np.ndarray, config: RigidBodiesConfig, rng: np.random.Generator,
-    held: np.ndarray | None = None, every: np.ndarray | None = None,
+    every: np.ndarray | None = None,
 ) -> list[FaceFit]:
-    """The unclaimed regions in front (``claimed`` (h, w) bool) that are planes: new bodies.
+    """The unclaimed regions in front (``claimed`` (h, w) bool) that are planes.
 
-    ``held`` and ``every`` (h, w) count the moving bodies' features and all features per
-    sample; a region (widened by a sample) holding ``face_claim_features`` of the first or
-    ``min_features`` of the second is left to the features."""
+    ``every`` (h, w) counts the features per sample: a region (widened by a sample) holding
+    ``min_features`` of them is left to the features."""
     c = config
     out = []
     for region in _regions(view.front & ~claimed, c.face_min_samples):
-        near = dilate(region, 1)
-        if held is not None and int(held[near].sum()) >= c.face_claim_features:
-            continue
-        if every is not None and int(every[near].sum()) >= c.min_features:
+        if every is not None and int(every[dilate(region, 1)].sum()) >= c.min_features:
             continue
         fit = _fit(region, view, c, rng)
         if fit is not None:
@@ -406,8 +411,7 @@ def measure_faces(
         n_p = R @ face.normal_b
         d_p = face.offset_b + float(n_p @ t)
         idx = np.flatnonzero(left & (np.abs(points @ n_p - d_p) <= c.face_match_m + tol))
-        found = _ransac_plane(points[idx], tol[idx], c.face_keep_samples, rng,
-                              c.face_plane_sigmas, c.face_plane_rms)
+        found = _ransac_plane(points[idx], sigma[idx], c.face_keep_samples, rng, c)
         if found is None or float(found[0] @ n_p) < limit:
             continue
         mask = np.zeros(len(points), bool)
@@ -488,9 +492,7 @@ def rest_motion(
         return None
     R = rest[ok]
     sigma = c.camera_depth_noise_coeff * np.sum(R**2, axis=1) + c.feature_model_std_m
-    found = _ransac_plane(R, c.face_plane_sigmas * sigma,
-                          int(np.ceil(c.face_plane_share * len(R))), rng, c.face_plane_sigmas,
-                          c.face_plane_rms)
+    found = _ransac_plane(R, sigma, int(np.ceil(c.face_plane_share * len(R))), rng, c)
     if found is None:
         return None
     n_r, d_r, inl = found

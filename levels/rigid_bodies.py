@@ -53,6 +53,7 @@ from omip_py.levels.camera_depth import warm_up as warm_up_depth
 from omip_py.levels.camera_motion import warm_up as warm_up_camera
 from omip_py.levels.depth_faces import (
     Face,
+    FaceFit,
     FaceTrack,
     FrontView,
     dilate,
@@ -104,6 +105,21 @@ _DEFAULT_DT = 1.0 / 30.0
 def _stream(seed: int, *key: int) -> np.random.SeedSequence:
     """The random stream ``key`` of the level, independent of every other key for one seed."""
     return np.random.SeedSequence(seed, spawn_key=key)
+
+
+def _face_track(fit: FaceFit, T_c0_b: np.ndarray, k: int) -> FaceTrack:
+    """The faces (body frame, the body at ``T_c0_b``) of the planes of a region found at
+    frame k."""
+    T_inv = se3.inverse(T_c0_b)
+    faces = []
+    for n, m in zip(fit.normals, fit.centres, strict=True):
+        n_b = T_inv[:3, :3] @ n
+        m_b = se3.transform_points(T_inv, m[None])[0]
+        faces.append(Face(n_b, float(n_b @ m_b), m_b))
+    sample = fit.points[::max(1, len(fit.points) // SURFACE_POINTS)][:SURFACE_POINTS]
+    sample = se3.transform_points(T_inv, sample)
+    centre = se3.transform_points(T_inv, fit.points.mean(axis=0)[None])[0]
+    return FaceTrack(faces, fit.inliers, centre, k, sample)
 
 
 def _check_depth_config(c: RigidBodiesConfig) -> None:
@@ -268,7 +284,7 @@ class RigidBodyLevel:
             self._assign_free(k, ids, prediction, measured)
             self._segment_and_birth(k, ids, z, C)
             if front is not None and births:
-                self._face_births(k, front, features, row, z)
+                self._face_births(k, front, features, row, z, view, T_cam)
 
         self._note_rest(k)
         self._frame, self._stamp = k, stamp
@@ -608,30 +624,49 @@ class RigidBodyLevel:
         self._bodies.append(body)
 
     def _face_births(
-        self, k: int, front: FrontView, features: FeatureSet, row: _FrameRows, z: np.ndarray
+        self, k: int, front: FrontView, features: FeatureSet, row: _FrameRows, z: np.ndarray,
+        view: DepthView, T_cam: np.ndarray,
     ) -> None:
         """Found bodies on the regions in front of the first surface that are planes and that
-        no body claims: not a body's footprint, fewer than ``face_claim_features`` features of
-        a moving body, and fewer than ``min_features`` features in all (those the segmenter
-        founds from their motion). The body starts at the identity (camera0 at this frame) and
-        takes the free and static features on its planes."""
+        no body claims (``levels/depth_faces.py``): not a depth body's footprint, and fewer
+        than ``min_features`` features in all (those the segmenter founds from their motion).
+        A region on which ``face_claim_features`` of a body's features or held surface points
+        lie where its pose puts them is that body's: it takes the region's planes as its faces
+        (a part whose features turn out of view lives on by its depth). A new body starts at
+        rest when the first surface behind it tells its motion from there, and takes the free
+        and static features on its planes."""
         c = self.config
         shape = front.front.shape
         claimed = np.zeros(shape, bool)
-        held = np.zeros(shape, np.int64)
-        pixels = np.asarray(features.pixels, dtype=float)
         for body in self._bodies:
             if body.face is not None:
                 claimed |= dilate(body.face.footprint, c.face_search_samples)
-            rows = row.of(body.members.ids)
-            i, j, ok = front.cell(pixels[rows])
-            np.add.at(held, (i[ok], j[ok]), 1)
+        pixels = np.asarray(features.pixels, dtype=float)
         every = np.zeros(shape, np.int64)
         i, j, ok = front.cell(pixels)
         np.add.at(every, (i[ok], j[ok]), 1)
-        fits = find_faces(front, claimed, c, self._face_rng, held=held, every=every)
+        fits = find_faces(front, claimed, c, self._face_rng, every=every)
+        if not fits:
+            return
+        T_ck_c0 = se3.inverse(T_cam)
+        held = []
+        for body in self._bodies:
+            if body.face is not None:
+                continue
+            pts = se3.transform_points(
+                T_ck_c0 @ body.est.pose, np.concatenate([body.members.points_b, body.surface]))
+            pts = pts[pts[:, 2] > 1e-6]
+            grid = np.zeros(shape, np.int64)
+            i, j, ok = front.cell(view.intrinsics.project(pts) if len(pts) else np.zeros((0, 2)))
+            np.add.at(grid, (i[ok], j[ok]), 1)
+            held.append((body, grid))
         ids = np.asarray(features.ids, np.int64)
         for fit in fits:
+            near = dilate(fit.inliers, 1)
+            owner = max(held, key=lambda bg: int(bg[1][near].sum()), default=None)
+            if owner is not None and int(owner[1][near].sum()) >= c.face_claim_features:
+                self._adopt_face(owner[0], fit, k)
+                continue
             moving = np.concatenate([b.members.ids for b in self._bodies]
                                     or [np.zeros(0, np.int64)])
             cand = np.flatnonzero(~isin_ids(ids, moving))
@@ -654,31 +689,28 @@ class RigidBodyLevel:
                 first, poses, tracked_from = k - 1, {k - 1: np.eye(4), k: A}, k
             else:
                 A = np.eye(4)
-            A_inv = se3.inverse(A)
-            points_b = se3.transform_points(A_inv, P[on])
-            centre = se3.transform_points(A_inv, fit.points.mean(axis=0)[None])[0]
-            sample = fit.points[::max(1, len(fit.points) // SURFACE_POINTS)][:SURFACE_POINTS]
-            sample = se3.transform_points(A_inv, sample)
-            faces = []
-            for n, m in zip(fit.normals, fit.centres, strict=True):
-                n_b = A_inv[:3, :3] @ n
-                m_b = se3.transform_points(A_inv, m[None])[0]
-                faces.append(Face(n_b, float(n_b @ m_b), m_b))
+            track = _face_track(fit, A, k)
             body = Body(
                 id=self._next_id,
                 first_frame=first,
-                est=BodyEstimate(A, np.zeros(6), self._reset_cov(centre)),
+                est=BodyEstimate(A, np.zeros(6), self._reset_cov(track.centre_b)),
                 members=Members(),
                 poses=poses,
                 last_free_frame=k,
                 tracked_from=tracked_from,
-                face=FaceTrack(faces, fit.inliers, centre, k, sample),
+                face=track,
                 face_measured=True,
             )
-            body.surface = sample.copy()
-            body.add_members(member_ids, points_b)
+            body.surface = track.samples_b.copy()
+            body.add_members(member_ids, se3.transform_points(se3.inverse(A), P[on]))
             self._next_id += 1
             self._bodies.append(body)
+
+    def _adopt_face(self, body: Body, fit: FaceFit, k: int) -> None:
+        """A body takes the planes of a region it holds as its faces: measured by them once its
+        features are too few."""
+        body.face = _face_track(fit, body.est.pose, k)
+        body.face.confirmed = True
 
     def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
         """The retired body on whose surface most of these points (K, 3) lie at ``frame``

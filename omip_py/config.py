@@ -449,6 +449,10 @@ class RigidBodiesConfig:
     face_plane_sigmas: float = 3.0
     """A sample is on a plane within this many of its depth noise (``camera_depth_noise_coeff``
     and ``feature_model_std_m``)."""
+    face_fit_sigmas: float = 2.0
+    """A plane is fitted on its samples within this many of the depth noise alone (without
+    ``feature_model_std_m``): what stands a centimetre or two proud of a face (a handle, the
+    frame a door is set in) does not tilt it."""
     face_plane_rms: float = 1.0
     """... and the RMS of their distances to it is at most this many times that of their noise:
     a plane's samples scatter as their noise does (about half of it: the noise includes
