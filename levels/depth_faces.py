@@ -208,7 +208,7 @@ def _ransac_plane(
     """The plane (normal, offset, inlier mask (K,)) of most of the points P (K, 3) of depth
     noise sigma (K,, with ``feature_model_std_m``): RANSAC over three-point planes, the inliers
     within ``face_plane_sigmas`` of their noise; None when it holds fewer than ``need`` or
-    their RMS distance exceeds ``face_plane_rms`` times their noise's.
+    they lie on a curved surface (``_curved``).
 
     The plane itself is fitted on the inliers within ``face_fit_sigmas`` of the depth noise
     alone: the tolerance takes in what lies a centimetre or two off the face at a few metres
@@ -243,12 +243,29 @@ def _ransac_plane(
             inl = np.abs(P @ normal - offset) <= tol
     if inl.sum() < max(need, 3):
         return None
-    # A plane's samples scatter as their noise does; a curved surface cut by the tolerance
-    # fills its band evenly (a ball's cap: 1.7 times the noise at three sigmas).
-    r = P[inl] @ normal - offset
-    if np.sqrt(np.mean(r**2)) > c.face_plane_rms * np.sqrt(np.mean(sigma[inl] ** 2)):
+    if _curved(P[inl], normal, offset, c):
         return None
     return normal, offset, inl
+
+
+def _curved(P: np.ndarray, normal: np.ndarray, offset: float, config: RigidBodiesConfig) -> bool:
+    """Whether points P (K, 3) on a plane lie on a curved surface: a quadratic in the plane's
+    coordinates explains their distances to it better than the plane by ``face_curved_ratio``
+    (of the RMS). Noise leaves the two alike, whatever its level (the sensor's noise need not be
+    the model's); a ball's cap cut by the tolerance is a quadratic."""
+    if len(P) < 12:
+        return False
+    r = P @ normal - offset
+    centred = P - P.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    u, v = centred @ vt[0], centred @ vt[1]
+    scale = max(float(np.sqrt(np.mean(u**2 + v**2))), 1e-6)
+    u, v = u / scale, v / scale
+    A = np.stack([u * u, u * v, v * v, u, v, np.ones(len(u))], 1)
+    coef, *_ = np.linalg.lstsq(A, r, rcond=None)
+    quad = float(np.sqrt(np.mean((r - A @ coef) ** 2)))
+    plane = float(np.sqrt(np.mean((r - r.mean()) ** 2)))
+    return quad < config.face_curved_ratio * plane
 
 
 def _planes(
@@ -331,7 +348,8 @@ def find_faces(
         if every is not None and int(every[dilate(region, 1)].sum()) >= c.min_features:
             continue
         fit = _fit(region, view, c, rng)
-        if fit is not None:
+        if fit is not None and (fit.normal_std[int(np.argmax(fit.counts))]
+                                <= np.radians(c.face_birth_normal_deg)):
             out.append(fit)
     return _merged(out, config)
 

@@ -283,7 +283,7 @@ class RigidBodyLevel:
             self._retire()
             self._assign_free(k, ids, prediction, measured)
             self._segment_and_birth(k, ids, z, C)
-            if front is not None and births:
+            if front is not None and births and view is not None:
                 self._face_births(k, front, features, row, z, view, T_cam)
 
         self._note_rest(k)
@@ -631,8 +631,8 @@ class RigidBodyLevel:
         no body claims (``levels/depth_faces.py``): not a depth body's footprint, and fewer
         than ``min_features`` features in all (those the segmenter founds from their motion).
         A region on which ``face_claim_features`` of a body's features or held surface points
-        lie where its pose puts them is that body's: it takes the region's planes as its faces
-        (a part whose features turn out of view lives on by its depth). A new body starts at
+        lie where its pose puts them is that body's, and founds nothing (a textured part whose
+        features dwindle as it turns away, its body coasting along its joint). A new body starts at
         rest when the first surface behind it tells its motion from there, and takes the free
         and static features on its planes."""
         c = self.config
@@ -651,8 +651,6 @@ class RigidBodyLevel:
         T_ck_c0 = se3.inverse(T_cam)
         held = []
         for body in self._bodies:
-            if body.face is not None:
-                continue
             pts = se3.transform_points(
                 T_ck_c0 @ body.est.pose, np.concatenate([body.members.points_b, body.surface]))
             pts = pts[pts[:, 2] > 1e-6]
@@ -665,7 +663,6 @@ class RigidBodyLevel:
             near = dilate(fit.inliers, 1)
             owner = max(held, key=lambda bg: int(bg[1][near].sum()), default=None)
             if owner is not None and int(owner[1][near].sum()) >= c.face_claim_features:
-                self._adopt_face(owner[0], fit, k)
                 continue
             moving = np.concatenate([b.members.ids for b in self._bodies]
                                     or [np.zeros(0, np.int64)])
@@ -705,12 +702,6 @@ class RigidBodyLevel:
             body.add_members(member_ids, se3.transform_points(se3.inverse(A), P[on]))
             self._next_id += 1
             self._bodies.append(body)
-
-    def _adopt_face(self, body: Body, fit: FaceFit, k: int) -> None:
-        """A body takes the planes of a region it holds as its faces: measured by them once its
-        features are too few."""
-        body.face = _face_track(fit, body.est.pose, k)
-        body.face.confirmed = True
 
     def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
         """The retired body on whose surface most of these points (K, 3) lie at ``frame``

@@ -83,7 +83,8 @@ class Body:
     recognise the part when it comes back after its retirement."""
     face: FaceTrack | None = None
     """Its faces, for a body founded on its depth (``levels/depth_faces.py``): measured by them
-    while it holds fewer than ``min_features``."""
+    alone while it holds fewer than ``min_features``, by its features (its footprint kept) once
+    it holds more."""
     face_measured: bool = False
     """Whether its faces measured its pose at the last frame."""
 

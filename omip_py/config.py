@@ -453,10 +453,14 @@ class RigidBodiesConfig:
     """A plane is fitted on its samples within this many of the depth noise alone (without
     ``feature_model_std_m``): what stands a centimetre or two proud of a face (a handle, the
     frame a door is set in) does not tilt it."""
-    face_plane_rms: float = 1.0
-    """... and the RMS of their distances to it is at most this many times that of their noise:
-    a plane's samples scatter as their noise does (about half of it: the noise includes
-    ``feature_model_std_m``), a ball's cap cut by the tolerance fills its band (1.7 times)."""
+    face_curved_ratio: float = 0.8
+    """... and they are not curved: a quadratic surface leaves at least this share of the RMS
+    of their distances to the plane (noise leaves nearly all of it, whatever its level; a ball's
+    cap cut by the tolerance leaves a third)."""
+    face_birth_normal_deg: float = 1.0
+    """A region founds a body only when its largest plane's normal is known to this (one sigma,
+    from the samples' noise and the plane's narrowest spread): a strip along a part's edge
+    a few millimetres wide has a tilt across it that is noise."""
     face_search_samples: int = 4
     """A body's region is sought among the regions in front that overlap its last footprint
     widened by this many samples (16 px at 4 px: a part turning or sliding fast)."""

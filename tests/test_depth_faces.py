@@ -141,14 +141,19 @@ def test_a_still_scene_founds_no_body():
     assert not any(_moving(s) for s in sets)
 
 
-def test_a_region_in_front_that_is_no_plane_founds_no_body():
-    """A ball 25 cm across moving towards the wall's middle, in front of it: in front of the
-    first surface, but no face."""
-    def ball(k):
-        return (np.array([0.55, 0.0, 1.5 - 0.01 * k]), 0.125)
+def _ball(k: int) -> tuple[np.ndarray, float]:
+    """A ball 60 cm across, 20 cm in front of the wall, coming 1 cm a frame closer."""
+    return np.array([0.3, 0.0, 1.8 - 0.01 * k]), 0.3
 
-    _, sets = _run(None, 40, bump_at=ball)
+
+def test_a_region_in_front_that_is_no_plane_founds_no_body():
+    """A ball in front of the first surface: its cap lies within the planes' tolerance, but a
+    quadratic explains it (without that test it founds a body)."""
+    _, sets = _run(None, 30, bump_at=_ball)
     assert not any(_moving(s) for s in sets)
+    cfg = dataclasses.replace(RigidBodiesConfig(), face_curved_ratio=0.0)
+    _, sets = _run(None, 30, cfg, bump_at=_ball)
+    assert any(_moving(s) for s in sets)
 
 
 def test_the_grid_pass_equals_in_front_on_the_back_projected_samples():
