@@ -51,7 +51,9 @@ __all__ = [
     "least_motion",
     "measure_faces",
     "observed_twist",
+    "plane_of",
     "rest_motion",
+    "turn_between",
 ]
 
 _RANSAC_ITERATIONS = 64
@@ -190,7 +192,7 @@ def _regions(mask: np.ndarray, least: int) -> list[np.ndarray]:
     return [labels == i for _, i in sorted(found, reverse=True)]
 
 
-def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+def plane_of(points: np.ndarray) -> tuple[np.ndarray, float]:
     """The least-squares plane (normal (3,), offset) of points (K, 3), the normal facing the
     camera0 origin."""
     centre = points.mean(axis=0)
@@ -234,12 +236,12 @@ def _ransac_plane(
     for _ in range(3):
         if inl.sum() < 3:
             return None
-        normal, offset = _plane(P[inl])
+        normal, offset = plane_of(P[inl])
         r = np.abs(P @ normal - offset)
         inl = r <= tol
         core = inl & (r <= tight)
         if core.sum() >= 3:
-            normal, offset = _plane(P[core])
+            normal, offset = plane_of(P[core])
             inl = np.abs(P @ normal - offset) <= tol
     if inl.sum() < max(need, 3):
         return None
@@ -497,7 +499,7 @@ def rest_motion(
     fit: FaceFit, rest: np.ndarray, config: RigidBodiesConfig, rng: np.random.Generator
 ) -> np.ndarray | None:
     """The motion (4, 4, camera0) of a new body from rest to its founding: the turn about
-    their line of intersection (``_turn_between``) that takes the first surface behind its
+    their line of intersection (``turn_between``) that takes the first surface behind its
     samples (``rest`` (K, 3), NaN where the first view did not see them;
     ``FreeSpace.surface_points``) onto its largest plane. A part that came
     in front of the first surface was, before it moved, that surface itself: a door or a lid
@@ -517,10 +519,10 @@ def rest_motion(
     p = int(np.argmax(fit.counts))
     if float(n_r @ fit.normals[p]) < np.cos(np.radians(c.face_rest_max_deg)):
         return None
-    return _turn_between(n_r, d_r, fit.normals[p], float(fit.offsets[p]))
+    return turn_between(n_r, d_r, fit.normals[p], float(fit.offsets[p]))
 
 
-def _turn_between(n_a: np.ndarray, d_a: float, n_b: np.ndarray, d_b: float) -> np.ndarray:
+def turn_between(n_a: np.ndarray, d_a: float, n_b: np.ndarray, d_b: float) -> np.ndarray:
     """The motion (4, 4) that takes plane a onto plane b (normal, offset) turning about their
     line of intersection: the exact motion of a face whose hinge lies in it, where the least
     motion about the face's centre, over a turn of 15 degrees at 35 cm from the hinge, slides

@@ -60,7 +60,9 @@ from omip_py.levels.depth_faces import (
     find_faces,
     front_view,
     measure_faces,
+    plane_of,
     rest_motion,
+    turn_between,
 )
 from omip_py.levels.free_space import FreeSpace
 from omip_py.levels.free_space import warm_up as warm_up_free_space
@@ -100,6 +102,8 @@ from omip_py.models.sym3 import largest_eigenvalues
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
 
 _DEFAULT_DT = 1.0 / 30.0
+_HELD_FACE_RMS_M = 0.01
+"""A returning body's held surface is one face when it lies within this RMS of its plane."""
 
 
 def _stream(seed: int, *key: int) -> np.random.SeedSequence:
@@ -632,7 +636,8 @@ class RigidBodyLevel:
         than ``min_features`` features in all (those the segmenter founds from their motion).
         A region on which ``face_claim_features`` of a body's features or held surface points
         lie where its pose puts them is that body's, and founds nothing (a textured part whose
-        features dwindle as it turns away, its body coasting along its joint). A new body starts at
+        features dwindle as it turns away, its body coasting along its joint); one on a retired
+        body's surface brings that body back (``_returning``). A new body starts at
         rest when the first surface behind it tells its motion from there, and takes the free
         and static features on its planes."""
         c = self.config
@@ -663,6 +668,10 @@ class RigidBodyLevel:
             near = dilate(fit.inliers, 1)
             owner = max(held, key=lambda bg: int(bg[1][near].sum()), default=None)
             if owner is not None and int(owner[1][near].sum()) >= c.face_claim_features:
+                continue
+            back = self._returning(fit.points[::max(1, len(fit.points) // SURFACE_POINTS)], k)
+            if back is not None:
+                self._revive_on_faces(*back, fit, k)
                 continue
             moving = np.concatenate([b.members.ids for b in self._bodies]
                                     or [np.zeros(0, np.int64)])
@@ -702,6 +711,31 @@ class RigidBodyLevel:
             body.add_members(member_ids, se3.transform_points(se3.inverse(A), P[on]))
             self._next_id += 1
             self._bodies.append(body)
+
+    def _revive_on_faces(self, body: Body, T: np.ndarray, fit: FaceFit, k: int) -> None:
+        """A retired body whose surface the region in front lies on, where it was last seen or
+        along its joint from there (pose ``T``), is back: measured by the region's planes, as
+        its faces, until its features come back (a door that turned edge-on and back)."""
+        self._dormant = [b for b in self._dormant if b is not body]
+        # its held surface laid on the region's largest plane, turned about their meeting line
+        # (it may have turned on while it was lost)
+        p = int(np.argmax(fit.counts))
+        held = se3.transform_points(T, body.surface)
+        if len(held) >= 3:
+            n_s, d_s = plane_of(held)
+            flat = float(np.sqrt(np.mean((held @ n_s - d_s) ** 2))) <= _HELD_FACE_RMS_M
+            if flat and float(n_s @ fit.normals[p]) >= np.cos(
+                    np.radians(self.config.face_rest_max_deg)):
+                T = turn_between(n_s, d_s, fit.normals[p], float(fit.offsets[p])) @ T
+        body.face = _face_track(fit, T, k)
+        body.face.confirmed = True
+        body.est = BodyEstimate(T, np.zeros(6), self._reset_cov(body.face.centre_b))
+        body.members, body.low_frames = Members(), 0
+        body.poses[k] = T
+        body.segment += 1
+        body.measured = body.face_measured = True
+        self._bodies.append(body)
+        self._bodies.sort(key=lambda b: b.id)
 
     def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
         """The retired body on whose surface most of these points (K, 3) lie at ``frame``

@@ -59,8 +59,8 @@ def _render(T_door: np.ndarray | None, rng: np.random.Generator,
         t = (n @ q) / (d @ n)
         p = d * t[..., None]
         local = (p - q) @ T_door[:3, :3]  # door coordinates: x along it, y up
-        on = (local[..., 0] >= 0) & (local[..., 0] <= DOOR_W) & (np.abs(local[..., 1]) <= DOOR_H / 2)
-        on &= t < z
+        on = (local[..., 0] >= 0) & (local[..., 0] <= DOOR_W)
+        on &= (np.abs(local[..., 1]) <= DOOR_H / 2) & (t < z)
         z[on] = t[on]
     if bump is not None:
         c, r = bump
@@ -128,6 +128,39 @@ def test_a_textureless_door_is_founded_on_its_depth_and_tracked_from_rest():
     first = next(i for i, s in enumerate(sets) if _moving(s))
     assert 10 < first < 40
     assert all(len(_moving(s)) == 1 for s in sets[first:])
+
+
+def _door_features(n: int = 40) -> np.ndarray:
+    """Points (n, 3) on the door's face at rest."""
+    rng = np.random.default_rng(4)
+    s = rng.uniform(0.05, DOOR_W - 0.05, n)
+    y = rng.uniform(-DOOR_H / 2 + 0.05, DOOR_H / 2 - 0.05, n)
+    return np.stack([HINGE[0] + s, y, np.full(n, HINGE[2])], 1)
+
+
+def test_a_textured_door_whose_features_dwindle_keeps_its_one_body():
+    """A door with 40 features founds its body from them; from frame 45 they are lost (its face
+    turning away), while the door keeps turning towards the camera. Its region in front is the
+    body's (its held surface lies on it) and founds no second body; once the body is retired
+    (no joint is known here), the region brings it back, measured by its faces."""
+    level = RigidBodyLevel(RigidBodiesConfig(), static_camera=True)
+    rng = np.random.default_rng(11)
+    pixels, points = _wall_features()
+    door = _door_features()
+    sets = []
+    for k in range(80):
+        T = _door_motion(k)
+        n_door = len(door) if k < 45 else 0
+        pts = np.concatenate([points, se3.transform_points(T, door[:n_door])])
+        px = np.concatenate([pixels, K.project(pts[len(points):])])
+        frame = _frame(k, px, pts)
+        sets.append(level.correct(frame, None, None, DepthView(_render(T, rng), K)))
+    ids = {b.id for s in sets for b in _moving(s)}
+    assert len(ids) == 1
+    assert _moving(sets[44])  # the door's body, from its features
+    (body,) = _moving(sets[-1])
+    error = se3.inverse(_door_motion(79)) @ body.pose
+    assert np.degrees(se3.rotation_angle(error)) < 1.5
 
 
 def test_without_depth_faces_the_textureless_door_is_not_found():
