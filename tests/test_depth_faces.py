@@ -163,6 +163,21 @@ def test_a_textured_door_whose_features_dwindle_keeps_its_one_body():
     assert np.degrees(se3.rotation_angle(error)) < 1.5
 
 
+def _drawer_motion(k: int, onset: int = 10, per_frame: float = 0.006, stop: int = 60
+                   ) -> np.ndarray:
+    """The door's rectangle pulled straight out towards the camera: a drawer's front."""
+    return se3.make_pose(t=[0.0, 0.0, -per_frame * (min(k, stop) - onset) if k > onset else 0.0])
+
+
+def test_a_textureless_drawer_front_is_tracked_along_its_normal_from_rest():
+    _, sets = _run(_drawer_motion, 70)
+    (b,) = _moving(sets[-1])
+    truth = _drawer_motion(69)
+    assert np.degrees(se3.rotation_angle(b.pose)) < 0.5
+    assert np.linalg.norm(b.pose[:3, 3] - truth[:3, 3]) < 0.005  # of 30 cm
+    assert b.first_frame > 10
+
+
 def test_without_depth_faces_the_textureless_door_is_not_found():
     cfg = dataclasses.replace(RigidBodiesConfig(), depth_faces=False)
     _, sets = _run(_door_motion, 70, cfg)
