@@ -20,7 +20,8 @@ the body's velocity in those directions is held at zero. For the parts of furnit
 motion itself: a hinge lies in (or within a thickness of) the face it carries -- a door, a lid, a
 bottom-hinged flap -- so every point of that face moves along its normal, and a drawer moves
 along its front's normal. Once level 3 knows the joint, its prediction carries what the planes
-do not see. A face that appears (the side of a drawer coming out) joins the body's faces.
+do not see. The faces are those found at the founding (a side of a drawer that comes into view
+later is not added).
 
 What it cannot see: a part moving away from the camera, or along its own face (a pane sliding in
 its plane), does not come in front of the first surface, and a non-planar part (a hand) does not
@@ -432,6 +433,9 @@ def measure_faces(
         d_p = face.offset_b + float(n_p @ t)
         idx = np.flatnonzero(left & (np.abs(points @ n_p - d_p) <= c.face_match_m + tol))
         found = _ransac_plane(points[idx], sigma[idx], c.face_keep_samples, rng, c)
+        if found is not None and float(found[0] @ n_p) < 0:
+            # facing camera0's origin, which a camera that moved round it may see from behind
+            found = (-found[0], -found[1], found[2])
         if found is None or float(found[0] @ n_p) < limit:
             continue
         mask = np.zeros(len(points), bool)
@@ -504,8 +508,10 @@ def rest_motion(
     ``FreeSpace.surface_points``) onto its largest plane. A part that came
     in front of the first surface was, before it moved, that surface itself: a door or a lid
     on its frame, a drawer's front flush with its cabinet. None when the surface behind is not
-    one plane (``face_plane_share`` of the samples) or turns more than ``face_rest_max_deg``
-    from the plane: something that came from elsewhere (a box carried in)."""
+    one plane (``face_plane_share`` of the samples), turns more than ``face_rest_max_deg``
+    from the plane, or the motion moves a sample more than ``face_rest_max_m``: something that
+    came from elsewhere (a box carried in). A box held up in front of a wall, parallel to it and
+    within that distance, still passes for a drawer pulled out."""
     c = config
     ok = np.isfinite(rest[:, 2])
     if ok.sum() < c.face_keep_samples:
@@ -519,7 +525,13 @@ def rest_motion(
     p = int(np.argmax(fit.counts))
     if float(n_r @ fit.normals[p]) < np.cos(np.radians(c.face_rest_max_deg)):
         return None
-    return turn_between(n_r, d_r, fit.normals[p], float(fit.offsets[p]))
+    T = turn_between(n_r, d_r, fit.normals[p], float(fit.offsets[p]))
+    # A part is founded a few frames after it came in front: its samples have not moved far
+    # from rest. One that did (a board held up 40 cm before the wall) came from elsewhere.
+    rest_points = se3.transform_points(se3.inverse(T), fit.points)
+    if float(np.max(np.linalg.norm(fit.points - rest_points, axis=1))) > c.face_rest_max_m:
+        return None
+    return T
 
 
 def turn_between(n_a: np.ndarray, d_a: float, n_b: np.ndarray, d_b: float) -> np.ndarray:

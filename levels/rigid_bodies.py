@@ -137,6 +137,14 @@ def _check_depth_config(c: RigidBodiesConfig) -> None:
     if c.free_space_window_px < 0 or c.free_space_margin_m < 0 or c.free_space_sigmas < 0:
         problems.append("free_space_window_px, free_space_margin_m and free_space_sigmas must be "
                         ">= 0")
+    if c.face_step_px < 1 or c.face_min_samples < 1 or c.face_keep_samples < 3:
+        problems.append("face_step_px and face_min_samples must be >= 1, face_keep_samples >= 3")
+    if not 0.0 < c.face_plane_share <= 1.0 or not 0.0 <= c.face_curved_ratio <= 1.0:
+        problems.append("face_plane_share must be in (0, 1], face_curved_ratio in [0, 1]")
+    if min(c.face_plane_sigmas, c.face_fit_sigmas, c.face_match_deg, c.face_match_m,
+           c.face_birth_normal_deg, c.face_rest_max_deg, c.face_rest_max_m) <= 0:
+        problems.append("face_plane_sigmas, face_fit_sigmas, face_match_deg, face_match_m, "
+                        "face_birth_normal_deg, face_rest_max_deg and face_rest_max_m must be > 0")
     if problems:
         raise ConfigError("[rigid_bodies] " + "; ".join(problems))
 
@@ -483,7 +491,9 @@ class RigidBodyLevel:
             if body.low_frames >= (c.coast_frames if body.articulated else c.retire_after_frames):
                 self._note_freed(body.members.ids, body.id)
                 body.members = Members()
-                self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
+                # a depth body that never moved from rest was never a part: not kept to return
+                if body.face is None or body.face.confirmed:
+                    self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
             else:
                 keep.append(body)
         self._bodies = keep

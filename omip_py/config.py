@@ -473,6 +473,10 @@ class RigidBodiesConfig:
     """A body founded on its depth starts at rest, on the first surface behind its samples
     (its motion until then, the least one from that plane to its own), when that surface is one
     plane within this angle of its own; else at its founding."""
+    face_rest_max_m: float = 0.3
+    """... and when that motion moves none of its samples further than this: a part is founded a
+    few frames after it came in front (a door 1 m wide turned 15 degrees moves its free edge
+    26 cm); one that moved further came from elsewhere."""
     face_claim_features: int = 3
     """A region in front holding this many features of a body is that body's: no new body is
     founded on it."""

@@ -157,6 +157,8 @@ def test_a_textured_door_whose_features_dwindle_keeps_its_one_body():
         sets.append(level.correct(frame, None, None, DepthView(_render(T, rng), K)))
     ids = {b.id for s in sets for b in _moving(s)}
     assert len(ids) == 1
+    assert level._next_id == 2  # one body founded in all
+    assert level._bodies[0].face is not None  # brought back on its faces
     assert _moving(sets[44])  # the door's body, from its features
     (body,) = _moving(sets[-1])
     error = se3.inverse(_door_motion(79)) @ body.pose
@@ -182,6 +184,24 @@ def test_without_depth_faces_the_textureless_door_is_not_found():
     cfg = dataclasses.replace(RigidBodiesConfig(), depth_faces=False)
     _, sets = _run(_door_motion, 70, cfg)
     assert not _moving(sets[-1])
+
+
+def _board(tilt_deg: float):
+    """A board put up at frame 4 before the plain wall right of the door, 40 cm from it, never
+    moved: the door's rectangle turned about its hinge by ``tilt_deg`` and moved."""
+    a = np.array([0.0, 1.0, 0.0])
+    turn = se3.exp(np.concatenate([a, -np.cross(a, HINGE)]) * np.radians(tilt_deg))
+    return lambda k: None if k < 4 else se3.make_pose(t=[0.55, 0.0, -0.4]) @ turn
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 65.0])
+def test_something_put_in_front_that_never_moves_is_never_reported(tilt_deg):
+    """It came in front of the first surface, but not from it. Parallel to the wall it would pass
+    for a drawer pulled out 40 cm had its motion from the wall been taken (``face_rest_max_m``);
+    tilted, it is founded unconfirmed, retired, and not kept to come back."""
+    level, sets = _run(_board(tilt_deg), 45)
+    assert not any(_moving(s) for s in sets)
+    assert not level._dormant
 
 
 def test_a_still_scene_founds_no_body():
