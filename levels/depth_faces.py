@@ -344,11 +344,11 @@ def find_faces(
     """The unclaimed regions in front (``claimed`` (h, w) bool) that are planes.
 
     ``every`` (h, w) counts the features per sample: a region (widened by a sample) holding
-    ``min_features`` of them is left to the features."""
+    ``face_max_features`` of them is left to the features."""
     c = config
     out = []
     for region in _regions(view.front & ~claimed, c.face_min_samples):
-        if every is not None and int(every[dilate(region, 1)].sum()) >= c.min_features:
+        if every is not None and int(every[dilate(region, 1)].sum()) >= c.face_max_features:
             continue
         fit = _fit(region, view, c, rng)
         if fit is not None and (fit.normal_std[int(np.argmax(fit.counts))]

@@ -73,6 +73,7 @@ from omip_py.levels.rigid_bodies_membership import (
     Members,
     assign_free,
     join_along_joint,
+    near_members,
     register_along_joint,
     review_members,
 )
@@ -137,8 +138,10 @@ def _check_depth_config(c: RigidBodiesConfig) -> None:
     if c.free_space_window_px < 0 or c.free_space_margin_m < 0 or c.free_space_sigmas < 0:
         problems.append("free_space_window_px, free_space_margin_m and free_space_sigmas must be "
                         ">= 0")
-    if c.face_step_px < 1 or c.face_min_samples < 1 or c.face_keep_samples < 3:
-        problems.append("face_step_px and face_min_samples must be >= 1, face_keep_samples >= 3")
+    if (c.face_step_px < 1 or c.face_min_samples < 1 or c.face_keep_samples < 3
+            or c.face_max_features < 0):
+        problems.append("face_step_px and face_min_samples must be >= 1, face_keep_samples >= 3, "
+                        "face_max_features >= 0")
     if not 0.0 < c.face_plane_share <= 1.0 or not 0.0 <= c.face_curved_ratio <= 1.0:
         problems.append("face_plane_share must be in (0, 1], face_curved_ratio in [0, 1]")
     if min(c.face_plane_sigmas, c.face_fit_sigmas, c.face_match_deg, c.face_match_m,
@@ -564,6 +567,16 @@ class RigidBodyLevel:
         if len(ids) < c.min_features:
             return
         self._static.keep(~isin_ids(self._static.ids, ids))
+        # A segment on the faces of a body founded on its depth is that body's features (the
+        # body's trajectory begins later than the segment's, at rest before, so their motions
+        # over the window differ): they join it where its pose puts them.
+        now = se3.transform_points(birth.poses[-1], points_b)
+        for existing in self._bodies:
+            if (existing.face is not None and existing.face.confirmed
+                    and near_members(existing, now, c).mean() >= 0.5):
+                existing.add_members(ids, se3.transform_points(se3.inverse(existing.est.pose),
+                                                               now))
+                return
         for existing in self._bodies:
             if self._same_motion(birth, existing):
                 # Through the latest frame, where both have a pose: the segment's trajectory may
@@ -643,7 +656,8 @@ class RigidBodyLevel:
     ) -> None:
         """Found bodies on the regions in front of the first surface that are planes and that
         no body claims (``levels/depth_faces.py``): not a depth body's footprint, and fewer
-        than ``min_features`` features in all (those the segmenter founds from their motion).
+        than ``face_max_features`` features in all (those the segmenter founds from their
+        motion).
         A region on which ``face_claim_features`` of a body's features or held surface points
         lie where its pose puts them is that body's, and founds nothing (a textured part whose
         features dwindle as it turns away, its body coasting along its joint); one on a retired

@@ -477,6 +477,11 @@ class RigidBodiesConfig:
     """... and when that motion moves none of its samples further than this: a part is founded a
     few frames after it came in front (a door 1 m wide turned 15 degrees moves its free edge
     26 cm); one that moved further came from elsewhere."""
+    face_max_features: int = 15
+    """A region holding this many features (of any body, free or static) is left to them: the
+    segmenter founds the part from their motion. With 8, a 160 x 120 lid whose region held 13
+    kept its revolute joint (its depth body, founded first, is typed disconnected), but the
+    randomised suite's seeds 0 and 7 (8 or more features on their regions) were not found."""
     face_claim_features: int = 3
     """A region in front holding this many features of a body is that body's: no new body is
     founded on it."""
