@@ -79,12 +79,10 @@ class Face:
     Attributes:
         normal_b: unit normal (3,), facing the camera when found.
         offset_b: ``normal_b . x`` on the plane.
-        centre_b: the centre (3,) of its samples when found.
     """
 
     normal_b: np.ndarray
     offset_b: float
-    centre_b: np.ndarray
 
 
 @dataclass
@@ -96,13 +94,11 @@ class FaceTrack:
         footprint: (h, w) bool on the sample grid: the samples of its faces last measured.
         centre_b: the centre (3,) of its samples when founded, in the body frame: the point the
             least motion turns about.
-        last_frame: the last frame its faces were measured.
     """
 
     faces: list[Face]
     footprint: np.ndarray
     centre_b: np.ndarray
-    last_frame: int
     samples_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Body-frame points of its samples when founded (a few hundred)."""
     confirmed: bool = False

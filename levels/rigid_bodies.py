@@ -18,9 +18,12 @@ Every frame (``correct``):
    ``retire_after_frames`` frames (reported meanwhile while ``keep_features`` of its features
    fit it), a body with a known joint after ``coast_frames`` frames without features.
 4. Free features whose recent track a body's motion explains (Mahalanobis) join that body.
+   A body founded on its depth (``levels/depth_faces.py``) is measured by its faces instead of
+   its features while it holds fewer than ``min_features``.
 5. The free and static features feed the segmenter (AVPED); every ``segment_every`` frames its
    segments that moved rigidly above noise become new bodies, initialised from their RANSAC pose
-   trajectory.
+   trajectory. On the same frames the regions of depth samples in front of the
+   first surface that lie on planes and that no body holds found bodies on their depth.
 
 ``predict`` then gives level 1 the position of every assigned feature at the next frame, from the
 winning hypothesis of each body, in the camera frame predicted for that frame.
@@ -112,19 +115,18 @@ def _stream(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=key)
 
 
-def _face_track(fit: FaceFit, T_c0_b: np.ndarray, k: int) -> FaceTrack:
-    """The faces (body frame, the body at ``T_c0_b``) of the planes of a region found at
-    frame k."""
+def _face_track(fit: FaceFit, T_c0_b: np.ndarray) -> FaceTrack:
+    """The faces (body frame, the body at ``T_c0_b``) of the planes of a region."""
     T_inv = se3.inverse(T_c0_b)
     faces = []
     for n, m in zip(fit.normals, fit.centres, strict=True):
         n_b = T_inv[:3, :3] @ n
         m_b = se3.transform_points(T_inv, m[None])[0]
-        faces.append(Face(n_b, float(n_b @ m_b), m_b))
+        faces.append(Face(n_b, float(n_b @ m_b)))
     sample = fit.points[::max(1, len(fit.points) // SURFACE_POINTS)][:SURFACE_POINTS]
     sample = se3.transform_points(T_inv, sample)
     centre = se3.transform_points(T_inv, fit.points.mean(axis=0)[None])[0]
-    return FaceTrack(faces, fit.inliers, centre, k, sample)
+    return FaceTrack(faces, fit.inliers, centre, sample)
 
 
 def _check_depth_config(c: RigidBodiesConfig) -> None:
@@ -293,7 +295,7 @@ class RigidBodyLevel:
                     self._correct_face(body, k, front, prediction, dt)
                 else:
                     self._correct_body(body, k, row, z, C, prediction, dt)
-                    self._refresh_face(body, k, front)
+                    self._refresh_face(body, front)
             self._review_members()
             self._retire()
             self._assign_free(k, ids, prediction, measured)
@@ -396,7 +398,7 @@ class RigidBodyLevel:
         correct_face(body, k, front, claimed, prediction, dt, self._noise,
                      self._body_rng(body.id), self.config)
 
-    def _refresh_face(self, body: Body, k: int, front: FrontView | None) -> None:
+    def _refresh_face(self, body: Body, front: FrontView | None) -> None:
         """Keep the footprint of a body founded on its depth while its features measure it,
         so that its faces are found again when they no longer can."""
         if body.face is None or front is None:
@@ -405,7 +407,7 @@ class RigidBodyLevel:
         found = measure_faces(body.face, body.est.pose, front, np.zeros(front.front.shape, bool),
                               self.config, self._body_rng(body.id))
         if found is not None:
-            body.face.footprint, body.face.last_frame = found[0].inliers, k
+            body.face.footprint = found[0].inliers
 
     def _body_rng(self, body_id: int) -> np.random.Generator:
         rng = self._body_rngs.get(body_id)
@@ -508,6 +510,10 @@ class RigidBodyLevel:
         parts = [self._static.ids] + [b.members.ids for b in self._bodies]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
+    def _moving_ids(self) -> np.ndarray:
+        """The ids of the moving bodies' members."""
+        return np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
+
     def _assign_free(
         self, k: int, ids: np.ndarray, prediction: BodyPrediction | None, measured: bool
     ) -> None:
@@ -533,7 +539,7 @@ class RigidBodyLevel:
             self._note_freed(freed, body_id)
 
     def _segment_and_birth(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
-        moving = np.concatenate([b.members.ids for b in self._bodies] or [np.zeros(0, np.int64)])
+        moving = self._moving_ids()
         cand = ~isin_ids(ids, moving)
         if isinstance(self._segmenter, AvpedSegmenter) and not self.static_camera:
             # camera0 coordinates: the depth axis is not the third one once the camera has moved
@@ -697,8 +703,7 @@ class RigidBodyLevel:
             if back is not None:
                 self._revive_on_faces(*back, fit, k)
                 continue
-            moving = np.concatenate([b.members.ids for b in self._bodies]
-                                    or [np.zeros(0, np.int64)])
+            moving = self._moving_ids()
             cand = np.flatnonzero(~isin_ids(ids, moving))
             i, j, ok = front.cell(pixels[cand])
             on = ok & dilate(fit.inliers, 1)[i, j]
@@ -719,7 +724,7 @@ class RigidBodyLevel:
                 first, poses, tracked_from = k - 1, {k - 1: np.eye(4), k: A}, k
             else:
                 A = np.eye(4)
-            track = _face_track(fit, A, k)
+            track = _face_track(fit, A)
             body = Body(
                 id=self._next_id,
                 first_frame=first,
@@ -751,7 +756,7 @@ class RigidBodyLevel:
             if flat and float(n_s @ fit.normals[p]) >= np.cos(
                     np.radians(self.config.face_rest_max_deg)):
                 T = turn_between(n_s, d_s, fit.normals[p], float(fit.offsets[p])) @ T
-        body.face = _face_track(fit, T, k)
+        body.face = _face_track(fit, T)
         body.face.confirmed = True
         body.est = BodyEstimate(T, np.zeros(6), self._reset_cov(body.face.centre_b))
         body.members, body.low_frames = Members(), 0

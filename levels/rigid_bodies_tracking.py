@@ -228,7 +228,7 @@ def correct_face(
     body.poses[k] = T
     for f in [f for f in body.poses if f < k - c.history_frames]:
         del body.poses[f]
-    face.footprint, face.last_frame = fit.inliers, k
+    face.footprint = fit.inliers
     body.seen = (k, T)
     body.measured = body.supported = body.face_measured = True
     if not face.confirmed:

@@ -254,9 +254,9 @@ def test_the_least_motion_of_a_turned_face_is_its_turn_about_the_hinge_in_it():
     turns it by the same angle about the same direction, and leaves its centre on the arc."""
     c = RigidBodiesConfig()
     centre = np.array([0.0, 0.0, 2.0])
-    face = Face(np.array([0.0, 0.0, -1.0]), -2.0, centre)
+    face = Face(np.array([0.0, 0.0, -1.0]), -2.0)
     samples = centre + np.stack([np.linspace(-0.25, 0.25, 50), np.zeros(50), np.zeros(50)], 1)
-    track = FaceTrack([face], np.ones((2, 2), bool), centre, 0, samples)
+    track = FaceTrack([face], np.ones((2, 2), bool), centre, samples)
     a = np.array([0.0, 1.0, 0.0])
     hinge = np.array([-0.25, 0.0, 2.0])
     T = np.eye(4)
@@ -274,8 +274,8 @@ def test_the_least_motion_of_a_turned_face_is_its_turn_about_the_hinge_in_it():
 def test_the_observed_twist_drops_what_a_plane_does_not_see():
     c = RigidBodiesConfig()
     centre = np.array([0.1, 0.0, 2.0])
-    face = Face(np.array([0.0, 0.0, -1.0]), -2.0, centre)
-    track = FaceTrack([face], np.ones((2, 2), bool), centre, 0, centre[None])
+    face = Face(np.array([0.0, 0.0, -1.0]), -2.0)
+    track = FaceTrack([face], np.ones((2, 2), bool), centre, centre[None])
     _, H = least_motion(track, np.eye(4), _plane_fit([0.0, 0.0, -1.0], -2.0, centre), [(0, 0)],
                         c)
     # about the centre: a turn about the normal and a shift along the face are not observed
