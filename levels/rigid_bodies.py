@@ -498,6 +498,7 @@ class RigidBodyLevel:
                 body.members = Members()
                 # a depth body that never moved from rest was never a part: not kept to return
                 if body.face is None or body.face.confirmed:
+                    body.lost = body.articulated and body.seen is not None
                     self._dormant = [b for b in self._dormant if b.id != body.id] + [body]
             else:
                 keep.append(body)
@@ -853,6 +854,7 @@ class RigidBodyLevel:
                 centroid=centroid(self._static.ids),
                 first_frame=0,
                 static=True,
+                last_seen=k,
             )
         ]
         # the ids are int64: tolist() gives Python ints
@@ -890,10 +892,36 @@ class RigidBodyLevel:
                     observed=observed,
                     along_joint=b.along_joint,
                     segment=b.segment,
+                    last_seen=k if b.seen is None else int(b.seen[0]),
                 )
             )
             feature_body.update(dict.fromkeys(b.members.ids.tolist(), b.id))
+        if self.config.report_lost:
+            bodies.extend(self._lost_state(b, floor) for b in self._dormant if b.lost)
+            bodies[1:] = sorted(bodies[1:], key=lambda s: s.id)
         return BodySet(k, stamp, T_cam.copy(), tuple(bodies), feature_body, camera_measured)
+
+    @staticmethod
+    def _lost_state(b: Body, floor: np.ndarray) -> BodyState:
+        """A body lost from view with its joint known, as the model keeps it: still, at the pose
+        it was last seen, not a measurement for the joint level."""
+        assert b.seen is not None
+        frame, pose = b.seen
+        centre_b = b.surface.mean(axis=0) if len(b.surface) else np.zeros(3)
+        return BodyState(
+            id=b.id,
+            pose=pose.copy(),
+            twist=np.zeros(6),
+            pose_cov=b.est.cov[:6, :6] + body_ekf.centred_covariance(floor, centre_b),
+            twist_cov=np.zeros((6, 6)),
+            feature_ids=np.zeros(0, np.int64),
+            centroid=se3.transform_points(pose, centre_b[None])[0],
+            first_frame=b.first_frame,
+            observed=False,
+            segment=b.segment,
+            in_view=False,
+            last_seen=int(frame),
+        )
 
     def predict(self, stamp: float, prediction: BodyPrediction | None = None) -> FeaturePrediction:
         """Predicted 3D position and covariance of every assigned feature at ``stamp``.

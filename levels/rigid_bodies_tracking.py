@@ -87,6 +87,9 @@ class Body:
     it holds more."""
     face_measured: bool = False
     """Whether its faces measured its pose at the last frame."""
+    lost: bool = False
+    """Whether it was retired with a known joint to the static body: it stays in the model, at
+    the pose it was last seen (``seen``), while it is out of view (``report_lost``)."""
 
     def add_members(self, ids: np.ndarray, points_b: np.ndarray) -> None:
         """Add members: ids (K,) at body-frame coordinates (K, 3)."""

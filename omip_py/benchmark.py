@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from omip_py.config import Config
 from omip_py.estimator import JointState
-from omip_py.evaluation import axis_error_deg, axis_position_error, match_bodies
+from omip_py.evaluation import BodyMatch, axis_error_deg, axis_position_error, match_bodies
 from omip_py.models import se3
 
 __all__ = ["JointReport", "SceneReport", "evaluate_scene", "evaluate_run", "format_reports"]
@@ -100,9 +100,54 @@ def _pair_joint(joints: Iterable[JointState], a: int, b: int) -> JointState | No
     return None
 
 
-def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: float
-                 ) -> SceneReport:
+def feature_labels(features, labels: np.ndarray) -> dict[int, int]:
+    """The true label under every feature of a frame (feature id -> label), features off the
+    image or on no surface left out (occluders kept: their label says so)."""
+    from omip_py.synth import OCCLUDER_LABEL
+
+    h, w = labels.shape
+    uv = np.round(features.pixels).astype(int)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    out = {
+        int(fid): int(labels[v, u])
+        for fid, (u, v), ok in zip(features.ids, uv, inside, strict=True) if ok
+    }
+    return {k: v for k, v in out.items() if v >= 0 or v == OCCLUDER_LABEL}
+
+
+def _matches_over_history(result, estimates: list,
+                          frame_labels: Mapping[int, Mapping[int, int]],
+                          matched: Mapping[int, BodyMatch]) -> dict[int, BodyMatch]:
+    """The bodies of the result without a labelled feature at the last frame, matched by every
+    feature they held over the labelled frames they were tracked (a part lost from view and kept
+    in the model: a door whose face ends at a grazing angle, with no depth on it)."""
+    from omip_py.synth import OCCLUDER_LABEL
+
+    wanted = {b.id for b in result.bodies if not b.static and b.id not in matched}
+    if not wanted:
+        return {}
+    # one entry per feature and frame
+    held: dict[int, int] = {}
+    label: dict[int, int] = {}
+    for est in estimates:
+        labels = frame_labels.get(est.frame_index)
+        if labels is None:
+            continue
+        for f, b in est.bodies.feature_body.items():
+            if b in wanted and f in labels:
+                held[len(held)] = b
+                label[len(label)] = labels[f]
+    found = match_bodies(held, label, ignore_labels=[OCCLUDER_LABEL])
+    return {b: m for b, m in found.items() if b in wanted}
+
+
+def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: float,
+                 frame_labels: Mapping[int, Mapping[int, int]] | None = None) -> SceneReport:
     """Measure one finished run against the scene's ground truth.
+
+    A body is matched to the part most of its features lie on at the last frame; a body without
+    a labelled feature then (lost from view, or measured on its depth alone) to the part most of
+    the features it held lay on, counted over every frame of ``frame_labels``.
 
     Args:
         truth: the scene's ``omip_py.synth.SceneTruth``.
@@ -110,22 +155,18 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
         result: the run's ``Result``.
         last_labels: the ground-truth label image (H, W) of the last processed frame.
         fps: frames per second of the run.
+        frame_labels: frame index -> the true label under each feature at that frame
+            (``feature_labels``), for the frames whose labels are known; None: the last only.
     """
     from omip_py.levels.segmentation.metrics import segmentation_scores
     from omip_py.synth import OCCLUDER_LABEL
 
     last = estimates[-1]
-    feats = last.features
-    h, w = last_labels.shape
-    uv = np.round(feats.pixels).astype(int)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    feature_label = {
-        int(fid): int(last_labels[v, u])
-        for fid, (u, v), ok in zip(feats.ids, uv, inside, strict=True) if ok
-    }
-    feature_label = {k: v for k, v in feature_label.items() if v >= 0 or v == OCCLUDER_LABEL}
+    feature_label = feature_labels(last.features, last_labels)
     matches = match_bodies(last.bodies.feature_body, feature_label,
                            ignore_labels=[OCCLUDER_LABEL])
+    if frame_labels:
+        matches.update(_matches_over_history(result, estimates, frame_labels, matches))
     moving_parts = {j.child for j in truth.joints}
     # the body that covers a part best (most features), per part
     part_body: dict[int, int] = {0: 0}
@@ -291,12 +332,18 @@ def evaluate_scene(
         options = options or SynthOptions()
         truth = scene_truth(scene, options)
         labels = None
+        frame_labels = {}
         for frame, ft in render_scene(scene, options, tf=tf):
             estimates.append(tracker.step(frame))
             labels = ft.labels
+            frame_labels[ft.index] = feature_labels(estimates[-1].features, labels)
     result = tracker.finish(wall_s=time.perf_counter() - t0, input_path=str(recording or scene))
     wall = time.perf_counter() - t0
-    report = evaluate_run(truth, estimates, result, labels, len(estimates) / wall)
+    if recording is not None:
+        by_frame = {e.frame_index: e for e in estimates}
+        frame_labels = {k: feature_labels(by_frame[k].features, read_labels(recording, k))
+                        for k in truth.label_frames if k in by_frame}
+    report = evaluate_run(truth, estimates, result, labels, len(estimates) / wall, frame_labels)
     report.camera_source = camera_source(config, tf)
     report.seed = truth.options.seed
     return report

@@ -327,6 +327,11 @@ class RigidBodiesConfig:
     while it moves -- edge-on, behind a hand -- keeps its body, and the features that come into
     view on it join it where the joint has carried it. While any of its features is in view it is
     kept (a door at rest after turning away shows a few)."""
+    report_lost: bool = True
+    """Keep a body retired after ``coast_frames`` in the model: it is reported (``in_view``
+    false) at the pose it was last seen, its joint as it was last measured, while it is out of
+    view. A door that ends edge-on, or whose face ends at a grazing angle where the sensor returns
+    no depth, is still a door of the scene. Off: only the bodies level 2 tracks are reported."""
     max_feature_misses: int = 2
     """A feature outside its body's gate for more than this many consecutive frames is freed; a
     segment founding a body keeps a feature off its motion for no more than as many frames of

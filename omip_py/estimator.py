@@ -195,6 +195,12 @@ class BodyState:
         segment: how many times level 2 placed new features on the body by its pose along its
             joint (features joining it out of view, a retired body back in view); poses of one
             segment share that registration's offset.
+        in_view: False for a part lost from view after its joint was known (a door turned
+            edge-on, a drawer behind a hand for long): level 2 no longer tracks it, and it stays
+            in the model at the pose it was last seen, its joint as it was last measured, until
+            it comes back where that pose or its joint puts it.
+        last_seen: the last frame the body was measured (the frame itself while it is tracked;
+            -1 when not given).
     """
 
     id: int
@@ -209,6 +215,8 @@ class BodyState:
     observed: bool = True
     along_joint: bool = False
     segment: int = 0
+    in_view: bool = True
+    last_seen: int = -1
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,14 @@ def _joint(parent: int, child: int, axis, point=None) -> JointState:
                       in_tree=True)
 
 
-def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0, body_of_static=lambda i: 0):
+def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0, body_of_static=lambda i: 0,
+         lost_from=None, straggle=0, history=False):
     """A finished run on the drawer scene: features on a grid of a label image whose right half
     is the drawer; ``body_of_drawer(i)`` gives the i-th drawer feature's body (None: free),
-    ``body_of_static(i)`` the i-th static feature's."""
+    ``body_of_static(i)`` the i-th static feature's. From frame ``lost_from`` the moving bodies
+    hold no feature (lost from view, kept in the model), and over the ``straggle`` frames before
+    it none on the drawer; ``history``: the labels under the features are given for every
+    frame."""
     truth = scene_truth("drawer", OPTS)
     jt = truth.joint_of("drawer")
     labels = np.zeros((48, 64), np.int16)
@@ -53,22 +57,52 @@ def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0, body_of_static=la
     estimates = []
     for k in range(truth.n_frames):
         est_joints = [online] if k >= max(right_from, jt.onset) else []
+        held = feature_body
+        if lost_from is not None and k >= lost_from:
+            held = {f: b for f, b in feature_body.items() if b == 0}
+        elif lost_from is not None and k >= lost_from - straggle:
+            held = {f: b for f, b in feature_body.items() if b == 0 or pixels[f, 0] < 32}
         estimates.append(SimpleNamespace(
             frame_index=k, joints=SimpleNamespace(joints=est_joints),
             features=SimpleNamespace(pixels=pixels, ids=ids, lost_ids=[]),
-            bodies=SimpleNamespace(feature_body=feature_body)))
+            bodies=SimpleNamespace(feature_body=held)))
     result = SimpleNamespace(
         joints=[joint], online_joints=[online], last_frame=truth.n_frames - 1,
         frames_processed=truth.n_frames, timing={}, warnings=[],
-        bodies=[SimpleNamespace(id=b, static=b == 0, centroid=np.zeros(3))
+        bodies=[SimpleNamespace(id=b, static=b == 0, centroid=np.zeros(3),
+                                last_seen=truth.n_frames - 1 if lost_from is None or b == 0
+                                else lost_from - 1)
                 for b in bodies_alive])
-    return evaluate_run(truth, estimates, result, labels, 30.0), n_drawer
+    frame_labels = None
+    if history:
+        under = {int(f): int(labels[int(y), int(x)]) for f, (x, y) in zip(ids, pixels, strict=True)}
+        frame_labels = {k: under for k in range(truth.n_frames)}
+    return evaluate_run(truth, estimates, result, labels, 30.0, frame_labels), n_drawer
 
 
 def test_a_clean_run_meets_the_bar():
     report, _ = _run(lambda i: 1)
     assert report.spurious == 0 and report.f_measure == pytest.approx(1.0)
     assert report.joints[0].found and report.passed
+
+
+def test_a_body_lost_from_view_is_matched_by_the_features_it_held():
+    # The drawer's body holds no feature over the last 5 frames (kept in the model, out of
+    # view): matched by the features it held before, its joint is found; by the last frame's
+    # features alone it lies on no part, and its joint is spurious.
+    kept, _ = _run(lambda i: 1, lost_from=15, history=True)
+    assert kept.joints[0].found and kept.spurious == 0 and kept.passed
+    unseen, _ = _run(lambda i: 1, lost_from=15)
+    assert not unseen.joints[0].found and unseen.spurious == 1
+
+
+def test_a_lost_body_is_matched_by_most_of_its_features_not_its_last_ones():
+    # Over its last 4 frames in view the drawer's body held only 3 features of the static scene
+    # (stragglers by the hinge, say), before them its features on the drawer: it lies on the
+    # drawer.
+    report, _ = _run(lambda i: 1, body_of_static=lambda i: 1 if i < 3 else 0, lost_from=15,
+                     straggle=4, history=True)
+    assert report.joints[0].found and report.spurious == 0
 
 
 def test_free_features_on_a_part_count_as_misses():

@@ -112,10 +112,12 @@ def body_to_dict(body: BodyState, last_frame: int) -> dict[str, Any]:
         "static": bool(body.static),
         "n_features": int(len(body.feature_ids)),
         "first_frame": int(body.first_frame),
-        "last_frame": int(last_frame),
+        # a body lost from view was last measured before the run's last frame
+        "last_frame": int(last_frame if body.in_view or body.last_seen < 0 else body.last_seen),
         "pose": _round(body.pose),
         "centroid": _round(body.centroid),
         "observed": bool(body.observed),
+        "in_view": bool(body.in_view),
     }
 
 

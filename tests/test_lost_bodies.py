@@ -1,0 +1,74 @@
+"""A part lost from view once its joint is known stays in the model: a door whose face turns to a
+grazing angle, where the sensor returns neither corners nor depth, is still a door of the scene,
+reported at the pose it was last seen with the joint it was last measured to have."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from omip_py.config import JointsConfig, RigidBodiesConfig
+from omip_py.estimator import DepthView
+from omip_py.evaluation import axis_error_deg
+from omip_py.levels.joints import JointLevel
+from omip_py.levels.rigid_bodies import RigidBodyLevel
+from omip_py.models import se3
+from tests.test_depth_faces import (
+    FPS,
+    K,
+    _door_features,
+    _door_motion,
+    _frame,
+    _render,
+    _wall_features,
+)
+
+LOST_AT = 50  # from this frame the door shows no feature and no depth
+FRAMES = 130
+
+
+def _run(config: RigidBodiesConfig):
+    """Levels 2 and 3 in their loop over a textured door that turns 40 degrees about its vertical
+    hinge and is lost from view at LOST_AT: the last frame's bodies and joints."""
+    bodies = RigidBodyLevel(config, static_camera=True)
+    joints = JointLevel(JointsConfig())
+    rng = np.random.default_rng(11)
+    pixels, points = _wall_features()
+    door = _door_features()
+    for k in range(FRAMES):
+        T = _door_motion(k)
+        depth = _render(T, rng)
+        n_door = len(door) if k < LOST_AT else 0
+        if k >= LOST_AT:
+            # no depth where the door is: the pixels in front of the wall's hole and the wall
+            without = _render(None, np.random.default_rng(k))
+            depth[depth < without - 0.05] = np.nan
+        pts = np.concatenate([points, se3.transform_points(T, door[:n_door])])
+        px = np.concatenate([pixels, K.project(pts[len(points):])])
+        prediction = joints.predict(k / FPS) if k else None
+        bs = bodies.correct(_frame(k, px, pts), prediction, None, DepthView(depth, K))
+        js = joints.correct(bs)
+    return bs, js
+
+
+def test_a_door_lost_from_view_stays_in_the_model_with_its_joint():
+    bs, js = _run(RigidBodiesConfig())
+    (door,) = [b for b in bs.bodies if not b.static]
+    assert not door.in_view and not door.observed
+    assert LOST_AT - 5 <= door.last_seen < LOST_AT
+    assert len(door.feature_ids) == 0
+    # where it was last seen: the door's motion at that frame
+    error = se3.inverse(_door_motion(door.last_seen)) @ door.pose
+    assert np.degrees(se3.rotation_angle(error)) < 1.5
+    (joint,) = [j for j in js.joints if j.in_tree]
+    assert (joint.parent, joint.child, joint.type) == (0, door.id, "revolute")
+    assert axis_error_deg(joint.axis, [0.0, 1.0, 0.0]) < 2.0
+    # its angle as last measured (the door turned 0.8 degrees a frame from frame 10)
+    assert abs(np.degrees(joint.value) - 0.8 * (door.last_seen - 10)) < 3.0
+
+
+def test_without_report_lost_the_lost_door_leaves_the_model():
+    bs, js = _run(dataclasses.replace(RigidBodiesConfig(), report_lost=False))
+    assert [b for b in bs.bodies if not b.static] == []
+    assert [j for j in js.joints if j.in_tree] == []
