@@ -457,6 +457,10 @@ class JointLevel:
         for (p, c), pair in self._pairs.items():
             if p not in self._bodies or c not in self._bodies:
                 continue
+            # A part lost from view hangs from the static body by the joint it was lost with:
+            # the bodies still tracked are not hung from its held pose.
+            if p != 0 and not (self._bodies[p].in_view and self._bodies[c].in_view):
+                continue
             hp = pair.history_probabilities
             best = max((n for n in JOINT_TYPES if n != "disconnected"), key=lambda n: hp[n])
             if hp["disconnected"] > hp[best]:

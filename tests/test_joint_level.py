@@ -306,3 +306,36 @@ def test_a_short_free_path_of_positions_stays_disconnected():
     types = [estimate_track(*_short_positions_track("free", seed), refine=False).online.type
              for seed in range(10)]
     assert types == ["disconnected"] * 10
+
+
+def test_a_body_lost_from_view_hangs_only_from_the_static_body():
+    """Two bodies on one door swing about its hinge: body 1 from frame 0, body 2 (rigid to it)
+    from frame 50. Body 1 is lost from view at frame 60 and held where it was last seen while
+    body 2 swings on. Body 2 never hangs from body 1's held pose by their rigid joint (it did
+    for 10 frames, until its own joint with the static body was known) and ends on the static
+    body by the hinge; body 1 keeps its hinge joint with the static body."""
+    import dataclasses
+
+    rng = np.random.default_rng(5)
+    axis, point = np.array([0.0, 1.0, 0.0]), np.array([0.4, 0.0, 0.3])
+    g = np.r_[axis, np.cross(point, axis)]
+    level = JointLevel(JointsConfig())
+    held = None
+    for k in range(120):
+        th = 1.2 * np.clip((k - 10) / 100, 0, 1)
+        bodies = [_body(0, np.eye(4))]
+        for i in (1, 2) if k >= 50 else (1,):
+            noise = np.r_[rng.normal(0, np.deg2rad(0.3), 3), rng.normal(0, 0.002, 3)]
+            bodies.append(_body(i, se3.exp(th * g) @ se3.exp(noise), first=50 * (i - 1)))
+        if k == 60:
+            held = bodies[1].pose
+        if k >= 60:
+            bodies[1] = dataclasses.replace(bodies[1], pose=held, observed=False, in_view=False,
+                                            feature_ids=np.zeros(0, np.int64), last_seen=59)
+        out = level.correct(BodySet(k, k / 30.0, np.eye(4), tuple(bodies)))
+        if k >= 60:
+            assert (1, 2) not in out.tree_edges
+    joints = {(j.parent, j.child): j for j in out.joints}
+    assert set(out.tree_edges) == {(0, 1), (0, 2)}
+    assert joints[(0, 1)].type == joints[(0, 2)].type == "revolute"
+    assert axis_error_deg(joints[(0, 2)].axis, axis) < 2.0
