@@ -189,7 +189,8 @@ def summary(result: Result) -> str:
     ]
     for b in result.bodies:
         lines.append(f"          {b.id:2d}  {len(b.feature_ids):8d}  {b.first_frame:11d}"
-                     + ("  static" if b.static else ""))
+                     + ("  static" if b.static else "")
+                     + ("" if b.in_view else f"  out of view since frame {b.last_seen + 1}"))
     lines.append("")
     lines.append("joints:   pair   type          prob   axis                      value    tree")
     if not result.joints:
