@@ -2,9 +2,10 @@
 trackable by level 1), its features by owner (static body, free, moving bodies) and the
 moving bodies' sizes, traced against the renderer's ground truth.
 
-The benchmark matches bodies to parts by the features of the last frame only, so a part with
-no trackable pixel at the end (a door that ends edge-on) is never found, whatever level 2 did
-while it was in view; this trace tells that case from a part that was in view and not founded.
+The benchmark matches a body to a part by its features at the last frame, or, for a body with
+none then (a door that ends edge-on, kept in the model out of view), by the features it held
+before; this trace tells a part followed until it was lost from a part that was in view and not
+founded.
 
 Usage::
 

@@ -101,7 +101,8 @@ class Result:
         complete: False when the recording ended in a truncated tail or the run was interrupted.
         frames_processed: number of frames the loop processed.
         camera_pose: ``T_c0_ck`` at the last frame.
-        bodies: the bodies alive at the last frame, static first.
+        bodies: the bodies of the model at the last frame, static first: those tracked, and those
+            lost from view with their joint known (``BodyState.in_view`` false).
         joints: every evaluated pair, batch-refined where refinement ran.
         online_joints: the same pairs as the online filters estimate them.
         tree_edges: (parent, child) edges of the kinematic tree.
