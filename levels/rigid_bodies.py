@@ -150,6 +150,8 @@ def _check_depth_config(c: RigidBodiesConfig) -> None:
            c.face_birth_normal_deg, c.face_rest_max_deg, c.face_rest_max_m) <= 0:
         problems.append("face_plane_sigmas, face_fit_sigmas, face_match_deg, face_match_m, "
                         "face_birth_normal_deg, face_rest_max_deg and face_rest_max_m must be > 0")
+    if c.along_joint_max_std_m <= 0:
+        problems.append("along_joint_max_std_m must be > 0")
     if problems:
         raise ConfigError("[rigid_bodies] " + "; ".join(problems))
 

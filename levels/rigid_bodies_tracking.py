@@ -332,6 +332,15 @@ def _correct_along_joint(
             grad = float(np.einsum("ki,ki->", zb[inl] - x[inl], WJ)) - q / var_q
             q += grad / (info + 1.0 / var_q)
     pose = se3.exp(g * q) @ T_pred
+    if info <= 0.0 or not _fixes_joint(body, g, pose, info, c):
+        # Where along its joint it is, these features do not tell: coasted, as with none in
+        # view, and they count as misses (a door's hinge, a straggler of the static scene).
+        low = body.low_frames
+        body.est = body_ekf.predict_to_pose(body.est, T_pred, dt, noise, P)
+        body.winner = "kinematic"
+        freed = _hold(body, k, np.zeros(len(m), bool), zb, c)
+        body.low_frames = low + 1
+        return freed
     est = body_ekf.predict_to_pose(body.est, pose, dt, noise)
     cov = est.cov.copy()
     cov[:6, :6] = P
@@ -344,10 +353,22 @@ def _correct_along_joint(
         PH = cov @ H
         cov = cov - np.outer(PH, PH) / (float(H @ PH) + n2 / info)
     body.est, body.winner = BodyEstimate(pose, est.twist, 0.5 * (cov + cov.T)), "kinematic"
-    if info > 0.0:
-        body.seen = (k, pose)
-        body.along_joint = body.measured = True
+    body.seen = (k, pose)
+    body.along_joint = body.measured = True
     return _hold(body, k, inl, zb, c)
+
+
+def _fixes_joint(body: Body, g: np.ndarray, pose: np.ndarray, info: float,
+                 config: RigidBodiesConfig) -> bool:
+    """Whether features that measure a body along its joint (information ``info`` on the joint
+    displacement) fix where its centre is along the joint to ``along_joint_max_std_m``: features
+    by a door's hinge barely move as it turns, and leave its angle open."""
+    surface = np.concatenate([body.members.points_b, body.surface])
+    if len(surface) == 0:
+        return True
+    centre = se3.transform_points(pose, surface.mean(axis=0)[None])[0]
+    speed = float(np.linalg.norm(np.cross(g[:3], centre) + g[3:]))
+    return speed / np.sqrt(info) <= config.along_joint_max_std_m
 
 
 def select_hypothesis(

@@ -327,6 +327,12 @@ class RigidBodiesConfig:
     while it moves -- edge-on, behind a hand -- keeps its body, and the features that come into
     view on it join it where the joint has carried it. While any of its features is in view it is
     kept (a door at rest after turning away shows a few)."""
+    along_joint_max_std_m: float = 0.01
+    """A body corrected along its joint only (too few features in view to fix its pose) counts
+    as measured when those features fix the motion of its centre along the joint to this std
+    (m); otherwise it is coasted, as with none in view. Features by a door's hinge barely move
+    as it turns: one 3 cm from the hinge with 3 mm of noise leaves the angle 6 degrees open,
+    and followed, it reports the door still while it closes."""
     report_lost: bool = True
     """Keep a body retired after ``coast_frames`` in the model: it is reported (``in_view``
     false) at the pose it was last seen, its joint as it was last measured, while it is out of
