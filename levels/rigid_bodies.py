@@ -150,7 +150,7 @@ def _check_depth_config(c: RigidBodiesConfig) -> None:
            c.face_birth_normal_deg, c.face_rest_max_deg, c.face_rest_max_m) <= 0:
         problems.append("face_plane_sigmas, face_fit_sigmas, face_match_deg, face_match_m, "
                         "face_birth_normal_deg, face_rest_max_deg and face_rest_max_m must be > 0")
-    if c.along_joint_max_std_m <= 0:
+    if not c.along_joint_max_std_m > 0:
         problems.append("along_joint_max_std_m must be > 0")
     if problems:
         raise ConfigError("[rigid_bodies] " + "; ".join(problems))
@@ -640,6 +640,7 @@ class RigidBodyLevel:
             returning.segment += 1
             returning.last_free_frame = int(birth.frames[-1])
             returning.measured = True
+            returning.seen = (int(birth.frames[-1]), returning.est.pose)
             returning.add_members(ids, points_b)
             self._bodies.append(returning)
             self._bodies.sort(key=lambda b: b.id)
@@ -766,6 +767,7 @@ class RigidBodyLevel:
         body.poses[k] = T
         body.segment += 1
         body.measured = body.face_measured = True
+        body.seen = (k, T)
         self._bodies.append(body)
         self._bodies.sort(key=lambda b: b.id)
 

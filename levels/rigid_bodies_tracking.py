@@ -255,8 +255,8 @@ def _hold(body: Body, k: int, inl: np.ndarray, zb: np.ndarray, config: RigidBodi
         del body.poses[f]
     m.observe(inl, se3.transform_points(se3.inverse(body.est.pose), zb), c.body_coordinate_memory)
     freed = m.keep(m.misses <= c.max_feature_misses)
-    # A body with a known joint is kept while any of its features is in view: a door at rest
-    # after turning away shows a few, and without them it would leave the model.
+    # A body with a known joint is kept measured while any of its features in view fixes it
+    # along its joint: a door at rest after turning away shows a few.
     low = len(m) == 0 if body.articulated else len(m) < c.min_features
     body.low_frames = body.low_frames + 1 if low else 0
     return freed
@@ -298,7 +298,9 @@ def _correct_along_joint(
     Returns:
         The ids of the members that left the body (outside the gate too long), or None (nothing
         changed) when none of ``keep_features`` or more features fits the joint's motion: the
-        body is then left to the free update and its RANSAC fallback.
+        body is then left to the free update and its RANSAC fallback. When the features that fit
+        do not fix it along a hinge (``along_joint_max_std_m``), the body is coasted on the
+        prediction, its features count a miss, and the frame counts towards ``coast_frames``.
     """
     c, m = config, body.members
     g = prediction.generators[body.id]
@@ -361,12 +363,12 @@ def _correct_along_joint(
 def _fixes_joint(body: Body, g: np.ndarray, pose: np.ndarray, info: float,
                  config: RigidBodiesConfig) -> bool:
     """Whether features that measure a body along its joint (information ``info`` on the joint
-    displacement) fix where its centre is along the joint to ``along_joint_max_std_m``: features
-    by a door's hinge barely move as it turns, and leave its angle open."""
-    surface = np.concatenate([body.members.points_b, body.surface])
-    if len(surface) == 0:
+    displacement) fix where its centre is along the joint to ``along_joint_max_std_m``, for a
+    hinge: features by a door's hinge barely move as it turns, and leave its angle open. A slide
+    moves every point alike, and any feature of the body measures it."""
+    if not np.any(g[:3]) or len(body.surface) == 0:
         return True
-    centre = se3.transform_points(pose, surface.mean(axis=0)[None])[0]
+    centre = se3.transform_points(pose, body.surface.mean(axis=0)[None])[0]
     speed = float(np.linalg.norm(np.cross(g[:3], centre) + g[3:]))
     return speed / np.sqrt(info) <= config.along_joint_max_std_m
 

@@ -141,6 +141,21 @@ def _matches_over_history(result, estimates: list,
     return {b: m for b, m in found.items() if b in wanted}
 
 
+def _best_bodies(matches: Mapping[int, BodyMatch], taken: Mapping[int, int]) -> dict[int, int]:
+    """Per moving part not in ``taken``, the body that covers it best (most features)."""
+    out: dict[int, int] = {}
+    best: dict[int, float] = {}
+    for body, m in matches.items():
+        # the static scene is the static body's: a moving body on it is spurious, and does not
+        # take the static part's joints from body 0
+        if body == 0 or m.part <= 0 or m.fraction < 0.5 or m.part in taken:
+            continue
+        if m.n_labelled * m.fraction > best.get(m.part, 0):
+            best[m.part] = m.n_labelled * m.fraction
+            out[m.part] = body
+    return out
+
+
 def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: float,
                  frame_labels: Mapping[int, Mapping[int, int]] | None = None) -> SceneReport:
     """Measure one finished run against the scene's ground truth.
@@ -165,20 +180,16 @@ def evaluate_run(truth, estimates: list, result, last_labels: np.ndarray, fps: f
     feature_label = feature_labels(last.features, last_labels)
     matches = match_bodies(last.bodies.feature_body, feature_label,
                            ignore_labels=[OCCLUDER_LABEL])
-    if frame_labels:
-        matches.update(_matches_over_history(result, estimates, frame_labels, matches))
+    history = (_matches_over_history(result, estimates, frame_labels, matches)
+               if frame_labels else {})
     moving_parts = {j.child for j in truth.joints}
-    # the body that covers a part best (most features), per part
+    # The body that covers a part best (most features), per part: by the last frame's features,
+    # and by their history (counted over frames, in other units) only for a part that no body
+    # holds at the last frame.
     part_body: dict[int, int] = {0: 0}
-    best: dict[int, int] = {}
-    for body, m in matches.items():
-        # the static scene is the static body's: a moving body on it is spurious (below), and
-        # does not take the static part's joints from body 0
-        if body == 0 or m.part <= 0 or m.fraction < 0.5:
-            continue
-        if m.n_labelled * m.fraction > best.get(m.part, 0):
-            best[m.part] = m.n_labelled * m.fraction
-            part_body[m.part] = body
+    part_body.update(_best_bodies(matches, part_body))
+    part_body.update(_best_bodies(history, part_body))
+    matches.update(history)
     # Spurious: a tree joint whose child is not mostly on a moving part, and every body beyond
     # the one that covers a part best (a part split into two bodies; a body on the static scene).
     spurious_bodies = set()

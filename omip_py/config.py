@@ -272,7 +272,8 @@ class RigidBodiesConfig:
     otherwise it is corrected along its joint only (the joint displacement from level 3's
     prediction that its features fit). A part whose face turns away (a door dropping open, a lid
     lifted past vertical) loses most of its features before new ones on its other faces join it.
-    Such a body is retired only once none of its features is in view (``coast_frames``); any
+    Such a body is retired only once none of its features in view fixes it along its joint
+    (``coast_frames``, ``along_joint_max_std_m``); any
     other body below ``min_features``, after ``retire_after_frames``, and it is reported until
     then while at least this many of its features follow it."""
     ransac_error_m: float = 0.02
@@ -322,17 +323,20 @@ class RigidBodiesConfig:
     (which keeps it): a newborn part whose weak corners level 1 drops right after its birth
     would otherwise go unseen by the joint level and be retired."""
     coast_frames: int = 30
-    """A body whose joint the joint level knows and of which no feature is in view is coasted
-    along that joint for up to this many frames before it is retired: a part hidden
-    while it moves -- edge-on, behind a hand -- keeps its body, and the features that come into
-    view on it join it where the joint has carried it. While any of its features is in view it is
-    kept (a door at rest after turning away shows a few)."""
+    """A body whose joint the joint level knows and of which no feature in view fixes it along
+    that joint (none in view, or only features by its hinge: ``along_joint_max_std_m``) is
+    coasted along the joint for up to this many frames before it is retired (and kept in the
+    model out of view: ``report_lost``): a part hidden while it moves -- edge-on, behind a hand
+    -- keeps its body, and the features that come into view on it join it where the joint has
+    carried it. While features in view fix it, it is kept (a door at rest after turning away
+    shows a few)."""
     along_joint_max_std_m: float = 0.01
-    """A body corrected along its joint only (too few features in view to fix its pose) counts
+    """A body corrected along a hinge only (too few features in view to fix its pose) counts
     as measured when those features fix the motion of its centre along the joint to this std
-    (m); otherwise it is coasted, as with none in view. Features by a door's hinge barely move
-    as it turns: one 3 cm from the hinge with 3 mm of noise leaves the angle 6 degrees open,
-    and followed, it reports the door still while it closes."""
+    (m); otherwise it is coasted, as with none in view (a slide: any feature measures it).
+    Features by a door's hinge barely move as it turns: one 3 cm from the hinge with 3 mm of
+    noise leaves the angle 6 degrees open, and followed, it reports the door still while it
+    closes."""
     report_lost: bool = True
     """Keep a body retired after ``coast_frames`` in the model: it is reported (``in_view``
     false) at the pose it was last seen, its joint as it was last measured, while it is out of

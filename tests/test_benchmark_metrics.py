@@ -166,3 +166,38 @@ def test_a_part_in_view_without_features_scores_zero():
                              bodies=[SimpleNamespace(id=0, static=True, centroid=np.zeros(3))])
     report = evaluate_run(truth, [est], result, labels, 30.0)
     assert report.f_measure == pytest.approx(0.5)
+
+
+def test_the_body_on_a_part_at_the_last_frame_is_judged_before_a_lost_one():
+    """Body 1 held the drawer over frames 0-9 and was lost; body 2 holds it from frame 10 to the
+    end. The drawer's joint is judged on body 2 (the one on it at the last frame), even though
+    body 1 held more features over the run; body 1 is the part's second body, spurious."""
+    truth = scene_truth("drawer", OPTS)
+    jt = truth.joint_of("drawer")
+    labels = np.zeros((48, 64), np.int16)
+    labels[:, 32:] = 1
+    v, u = np.mgrid[2:48:4, 2:64:4]
+    pixels = np.stack([u.ravel(), v.ravel()], 1).astype(float)
+    ids = np.arange(len(pixels))
+    on_drawer = pixels[:, 0] >= 32
+    under = {int(f): int(d) for f, d in zip(ids, on_drawer, strict=True)}
+    right, wrong = _joint(0, 2, jt.axis), _joint(0, 1, np.cross(jt.axis, [1.0, 0.0, 0.0]))
+    estimates = []
+    for k in range(truth.n_frames):
+        owner = 1 if k < 10 else 2
+        fb = {int(f): (owner if d else 0) for f, d in zip(ids, on_drawer, strict=True)}
+        estimates.append(SimpleNamespace(
+            frame_index=k, joints=SimpleNamespace(joints=[right] if k >= jt.onset else []),
+            features=SimpleNamespace(pixels=pixels, ids=ids, lost_ids=[]),
+            bodies=SimpleNamespace(feature_body=fb)))
+    result = SimpleNamespace(
+        joints=[wrong, right], online_joints=[wrong, right], last_frame=truth.n_frames - 1,
+        frames_processed=truth.n_frames, timing={}, warnings=[],
+        bodies=[SimpleNamespace(id=0, static=True, centroid=np.zeros(3), last_seen=19),
+                SimpleNamespace(id=1, static=False, centroid=np.zeros(3), last_seen=9),
+                SimpleNamespace(id=2, static=False, centroid=np.zeros(3), last_seen=19)])
+    frame_labels = {k: under for k in range(truth.n_frames)}
+    report = evaluate_run(truth, estimates, result, labels, 30.0, frame_labels)
+    (joint,) = report.joints
+    assert joint.found and joint.axis_err_deg == pytest.approx(0.0, abs=1e-6)
+    assert report.spurious == 1

@@ -1,5 +1,6 @@
-"""A body whose joint level 3 knows stays in the model while any of its features is in view: a
-door at rest after turning away shows only a few, and a grasp planner still wants its joint."""
+"""A body whose joint level 3 knows stays measured while features in view fix it along its
+joint: a door at rest after turning away shows only a few, and a grasp planner still wants its
+joint. Features by its hinge do not fix it: it is then coasted and retired."""
 
 from __future__ import annotations
 

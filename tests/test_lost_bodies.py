@@ -72,3 +72,40 @@ def test_without_report_lost_the_lost_door_leaves_the_model():
     bs, js = _run(dataclasses.replace(RigidBodiesConfig(), report_lost=False))
     assert [b for b in bs.bodies if not b.static] == []
     assert [j for j in js.joints if j.in_tree] == []
+
+
+def test_a_lost_door_that_comes_back_is_seen_from_its_return():
+    """The door, lost at LOST_AT, shows its features again from frame 90 (new ids) while it is
+    still turning: it comes back under its id, and from that frame on it was last seen there,
+    not where it was lost (its held pose and last_frame, should it be lost again at once)."""
+    bodies = RigidBodyLevel(RigidBodiesConfig(), static_camera=True)
+    joints = JointLevel(JointsConfig())
+    rng = np.random.default_rng(11)
+    pixels, points = _wall_features()
+    door = _door_features()
+    back = None
+    for k in range(130):
+        T = _door_motion(k, stop=200)
+        depth = _render(T, rng)
+        visible = k < LOST_AT or k >= 90
+        if not visible:
+            depth[depth < _render(None, np.random.default_rng(k)) - 0.05] = np.nan
+        d = se3.transform_points(T, door) if visible else np.zeros((0, 3))
+        pts = np.concatenate([points, d])
+        px = np.concatenate([pixels, K.project(d)]) if len(d) else pixels
+        frame = _frame(k, px, pts)
+        if k >= 90:  # the door's features are new ones
+            ids = frame.ids.copy()
+            ids[len(points):] += 1000
+            frame = dataclasses.replace(frame, ids=ids)
+        bs = bodies.correct(frame, joints.predict(k / FPS) if k else None, None,
+                            DepthView(depth, K))
+        joints.correct(bs)
+        moving = [b for b in bs.bodies if not b.static]
+        if back is None and k >= 90 and moving and moving[0].in_view:
+            back = k
+            assert [b.id for b in moving] == [1]
+            assert moving[0].last_seen == k
+            error = se3.inverse(T) @ moving[0].pose
+            assert np.degrees(se3.rotation_angle(error)) < 2.0
+    assert back is not None and back < 110

@@ -53,7 +53,8 @@ class OutputWriter:
             "stamp": est.stamp,
             "camera_pose": est.camera_pose,
             "camera_measured": est.bodies.camera_measured,
-            "bodies": [{"id": b.id, "pose": b.pose} for b in est.bodies.bodies],
+            "bodies": [{"id": b.id, "pose": b.pose, "in_view": b.in_view}
+                       for b in est.bodies.bodies],
             "joints": [joint_to_dict(j) for j in est.joints.joints],
         }
         self._timeline.write(json.dumps(to_jsonable(line), separators=(",", ":")) + "\n")
