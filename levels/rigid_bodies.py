@@ -100,7 +100,7 @@ from omip_py.levels.segmentation.base import Segmenter
 from omip_py.levels.segmentation.factory import make_segmenter
 from omip_py.models import body_ekf, se3
 from omip_py.models.body_ekf import BodyEstimate, MotionNoise
-from omip_py.models.rigid_fit import kabsch, trimmed_kabsch
+from omip_py.models.rigid_fit import kabsch, rotation_std_deg, trimmed_kabsch
 from omip_py.models.sym3 import largest_eigenvalues
 
 __all__ = ["RigidBodyLevel", "STATIC_BODY"]
@@ -301,6 +301,8 @@ class RigidBodyLevel:
             self._review_members()
             self._retire()
             self._assign_free(k, ids, prediction, measured)
+            if births:
+                self._return_in_place(k, ids, z, C)
             self._segment_and_birth(k, ids, z, C)
             if front is not None and births and view is not None:
                 self._face_births(k, front, features, row, z, view, T_cam)
@@ -770,6 +772,41 @@ class RigidBodyLevel:
         body.seen = (k, T)
         self._bodies.append(body)
         self._bodies.sort(key=lambda b: b.id)
+
+    def _return_in_place(self, k: int, ids: np.ndarray, z: np.ndarray, C: np.ndarray) -> None:
+        """A part lost from view that shows again where it was last seen (a door that stopped
+        edge-on and was turned back to that angle, a part behind a hand that did not move):
+        free features on its held surface there, as many as a birth needs and fixing its
+        rotation, bring it back, still; a part that shows again elsewhere must move to be
+        recognised (a segment on its surface, ``_returning``)."""
+        c = self.config
+        lost = [b for b in self._dormant if b.lost and b.seen is not None and len(b.surface) >= 3]
+        if not lost:
+            return
+        free = ~isin_ids(ids, self._assigned_ids())
+        if np.count_nonzero(free) < c.min_features:
+            return
+        for body in lost:
+            assert body.seen is not None
+            T = body.seen[1]
+            d, _ = cKDTree(se3.transform_points(T, body.surface)).query(z[free], k=1)
+            on = np.flatnonzero(free)[d <= link_distance(body.surface, c)]
+            if len(on) < c.min_features or rotation_std_deg(z[on], C[on]) > (
+                    c.birth_max_rotation_std_deg):
+                continue
+            points_b = se3.transform_points(se3.inverse(T), z[on])
+            self._dormant = [b for b in self._dormant if b is not body]
+            body.est = BodyEstimate(T, np.zeros(6), self._reset_cov(points_b.mean(axis=0)))
+            body.members, body.low_frames = Members(), 0
+            body.poses[k] = T
+            body.segment += 1
+            body.measured = True
+            body.seen = (k, T)
+            body.last_free_frame = k
+            body.add_members(ids[on], points_b)
+            self._bodies.append(body)
+            self._bodies.sort(key=lambda b: b.id)
+            free[on] = False
 
     def _returning(self, points: np.ndarray, frame: int) -> tuple[Body, np.ndarray] | None:
         """The retired body on whose surface most of these points (K, 3) lie at ``frame``

@@ -109,3 +109,41 @@ def test_a_lost_door_that_comes_back_is_seen_from_its_return():
             error = se3.inverse(T) @ moving[0].pose
             assert np.degrees(se3.rotation_angle(error)) < 2.0
     assert back is not None and back < 110
+
+
+def test_a_lost_door_that_shows_again_where_it_was_comes_back_still():
+    """The door stops at frame 45 and is lost at LOST_AT (no feature, no depth); from frame 120
+    it shows again where it stopped, its texture and depth back (new feature ids), and does not
+    move. It comes back under its id, measured by those features, within 10 frames."""
+    bodies = RigidBodyLevel(RigidBodiesConfig(), static_camera=True)
+    joints = JointLevel(JointsConfig())
+    rng = np.random.default_rng(11)
+    pixels, points = _wall_features()
+    door = _door_features()
+    sets = []
+    for k in range(140):
+        T = _door_motion(k, stop=45)
+        depth = _render(T, rng)
+        visible = k < LOST_AT or k >= 120
+        if not visible:
+            depth[depth < _render(None, np.random.default_rng(k)) - 0.05] = np.nan
+        d = se3.transform_points(T, door) if visible else np.zeros((0, 3))
+        pts = np.concatenate([points, d])
+        px = np.concatenate([pixels, K.project(d)]) if len(d) else pixels
+        frame = _frame(k, px, pts)
+        if k >= 120:
+            ids = frame.ids.copy()
+            ids[len(points):] += 1000
+            frame = dataclasses.replace(frame, ids=ids)
+        bs = bodies.correct(frame, joints.predict(k / FPS) if k else None, None,
+                            DepthView(depth, K))
+        joints.correct(bs)
+        sets.append(bs)
+    assert not [b for b in sets[119].bodies if not b.static][0].in_view
+    back = next(k for k in range(120, 140)
+                if [b for b in sets[k].bodies if not b.static][0].in_view)
+    assert back < 130
+    (body,) = [b for b in sets[-1].bodies if not b.static]
+    assert body.id == 1 and body.in_view and len(body.feature_ids) >= 30
+    error = se3.inverse(_door_motion(139, stop=45)) @ body.pose
+    assert np.degrees(se3.rotation_angle(error)) < 1.5
