@@ -366,7 +366,7 @@ def _fixes_joint(body: Body, g: np.ndarray, pose: np.ndarray, info: float,
     displacement) fix where its centre is along the joint to ``along_joint_max_std_m``, for a
     hinge: features by a door's hinge barely move as it turns, and leave its angle open. A slide
     moves every point alike, and any feature of the body measures it."""
-    if not np.any(g[:3]) or len(body.surface) == 0:
+    if not np.any(g[:3]):
         return True
     centre = se3.transform_points(pose, body.surface.mean(axis=0)[None])[0]
     speed = float(np.linalg.norm(np.cross(g[:3], centre) + g[3:]))

@@ -22,6 +22,16 @@ def _joint(parent: int, child: int, axis, point=None) -> JointState:
                       in_tree=True)
 
 
+def _drawer_grid() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A label image whose right half is the drawer (label 1), and features on a grid over it:
+    the labels, the features' pixels and their ids."""
+    labels = np.zeros((48, 64), np.int16)
+    labels[:, 32:] = 1
+    v, u = np.mgrid[2:48:4, 2:64:4]
+    pixels = np.stack([u.ravel(), v.ravel()], 1).astype(float)
+    return labels, pixels, np.arange(len(pixels))
+
+
 def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0, body_of_static=lambda i: 0,
          lost_from=None, straggle=0, history=False):
     """A finished run on the drawer scene: features on a grid of a label image whose right half
@@ -32,11 +42,7 @@ def _run(body_of_drawer, *, online_tilt_deg=0.0, right_from=0, body_of_static=la
     frame."""
     truth = scene_truth("drawer", OPTS)
     jt = truth.joint_of("drawer")
-    labels = np.zeros((48, 64), np.int16)
-    labels[:, 32:] = 1
-    v, u = np.mgrid[2:48:4, 2:64:4]
-    pixels = np.stack([u.ravel(), v.ravel()], 1).astype(float)
-    ids = np.arange(len(pixels))
+    labels, pixels, ids = _drawer_grid()
     feature_body, n_drawer, n_static = {}, 0, 0
     for fid, (x, _) in zip(ids, pixels, strict=True):
         if x < 32:
@@ -174,11 +180,7 @@ def test_the_body_on_a_part_at_the_last_frame_is_judged_before_a_lost_one():
     body 1 held more features over the run; body 1 is the part's second body, spurious."""
     truth = scene_truth("drawer", OPTS)
     jt = truth.joint_of("drawer")
-    labels = np.zeros((48, 64), np.int16)
-    labels[:, 32:] = 1
-    v, u = np.mgrid[2:48:4, 2:64:4]
-    pixels = np.stack([u.ravel(), v.ravel()], 1).astype(float)
-    ids = np.arange(len(pixels))
+    labels, pixels, ids = _drawer_grid()
     on_drawer = pixels[:, 0] >= 32
     under = {int(f): int(d) for f, d in zip(ids, on_drawer, strict=True)}
     right, wrong = _joint(0, 2, jt.axis), _joint(0, 1, np.cross(jt.axis, [1.0, 0.0, 0.0]))

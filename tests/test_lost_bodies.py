@@ -28,27 +28,41 @@ LOST_AT = 50  # from this frame the door shows no feature and no depth
 FRAMES = 130
 
 
-def _run(config: RigidBodiesConfig):
-    """Levels 2 and 3 in their loop over a textured door that turns 40 degrees about its vertical
-    hinge and is lost from view at LOST_AT: the last frame's bodies and joints."""
-    bodies = RigidBodyLevel(config, static_camera=True)
+def _door_frames(frames: int, *, stop: int = 60, back_at: int | None = None,
+                 config: RigidBodiesConfig | None = None):
+    """Levels 2 and 3 in their loop over a textured door that turns 0.8 degrees a frame about its
+    vertical hinge from frame 10 to ``stop`` and is lost from view at LOST_AT (no feature, no
+    depth where it is); from ``back_at`` it shows again, its features new ones. Yields the
+    frame, the door's true motion, and the frame's bodies and joints."""
+    bodies = RigidBodyLevel(config or RigidBodiesConfig(), static_camera=True)
     joints = JointLevel(JointsConfig())
     rng = np.random.default_rng(11)
     pixels, points = _wall_features()
     door = _door_features()
-    for k in range(FRAMES):
-        T = _door_motion(k)
+    for k in range(frames):
+        T = _door_motion(k, stop=stop)
         depth = _render(T, rng)
-        n_door = len(door) if k < LOST_AT else 0
-        if k >= LOST_AT:
+        back = back_at is not None and k >= back_at
+        visible = k < LOST_AT or back
+        if not visible:
             # no depth where the door is: the pixels in front of the wall's hole and the wall
-            without = _render(None, np.random.default_rng(k))
-            depth[depth < without - 0.05] = np.nan
-        pts = np.concatenate([points, se3.transform_points(T, door[:n_door])])
-        px = np.concatenate([pixels, K.project(pts[len(points):])])
-        prediction = joints.predict(k / FPS) if k else None
-        bs = bodies.correct(_frame(k, px, pts), prediction, None, DepthView(depth, K))
-        js = joints.correct(bs)
+            depth[depth < _render(None, np.random.default_rng(k)) - 0.05] = np.nan
+        d = se3.transform_points(T, door) if visible else np.zeros((0, 3))
+        pts = np.concatenate([points, d])
+        px = np.concatenate([pixels, K.project(d)]) if len(d) else pixels
+        frame = _frame(k, px, pts)
+        if back:
+            ids = frame.ids.copy()
+            ids[len(points):] += 1000
+            frame = dataclasses.replace(frame, ids=ids)
+        bs = bodies.correct(frame, joints.predict(k / FPS) if k else None, None,
+                            DepthView(depth, K))
+        yield k, T, bs, joints.correct(bs)
+
+
+def _run(config: RigidBodiesConfig):
+    """The door lost at LOST_AT and never back: the last frame's bodies and joints."""
+    *_, (_, _, bs, js) = _door_frames(FRAMES, config=config)
     return bs, js
 
 
@@ -78,29 +92,8 @@ def test_a_lost_door_that_comes_back_is_seen_from_its_return():
     """The door, lost at LOST_AT, shows its features again from frame 90 (new ids) while it is
     still turning: it comes back under its id, and from that frame on it was last seen there,
     not where it was lost (its held pose and last_frame, should it be lost again at once)."""
-    bodies = RigidBodyLevel(RigidBodiesConfig(), static_camera=True)
-    joints = JointLevel(JointsConfig())
-    rng = np.random.default_rng(11)
-    pixels, points = _wall_features()
-    door = _door_features()
     back = None
-    for k in range(130):
-        T = _door_motion(k, stop=200)
-        depth = _render(T, rng)
-        visible = k < LOST_AT or k >= 90
-        if not visible:
-            depth[depth < _render(None, np.random.default_rng(k)) - 0.05] = np.nan
-        d = se3.transform_points(T, door) if visible else np.zeros((0, 3))
-        pts = np.concatenate([points, d])
-        px = np.concatenate([pixels, K.project(d)]) if len(d) else pixels
-        frame = _frame(k, px, pts)
-        if k >= 90:  # the door's features are new ones
-            ids = frame.ids.copy()
-            ids[len(points):] += 1000
-            frame = dataclasses.replace(frame, ids=ids)
-        bs = bodies.correct(frame, joints.predict(k / FPS) if k else None, None,
-                            DepthView(depth, K))
-        joints.correct(bs)
+    for k, T, bs, _ in _door_frames(130, stop=200, back_at=90):
         moving = [b for b in bs.bodies if not b.static]
         if back is None and k >= 90 and moving and moving[0].in_view:
             back = k
@@ -115,30 +108,7 @@ def test_a_lost_door_that_shows_again_where_it_was_comes_back_still():
     """The door stops at frame 45 and is lost at LOST_AT (no feature, no depth); from frame 120
     it shows again where it stopped, its texture and depth back (new feature ids), and does not
     move. It comes back under its id, measured by those features, within 10 frames."""
-    bodies = RigidBodyLevel(RigidBodiesConfig(), static_camera=True)
-    joints = JointLevel(JointsConfig())
-    rng = np.random.default_rng(11)
-    pixels, points = _wall_features()
-    door = _door_features()
-    sets = []
-    for k in range(140):
-        T = _door_motion(k, stop=45)
-        depth = _render(T, rng)
-        visible = k < LOST_AT or k >= 120
-        if not visible:
-            depth[depth < _render(None, np.random.default_rng(k)) - 0.05] = np.nan
-        d = se3.transform_points(T, door) if visible else np.zeros((0, 3))
-        pts = np.concatenate([points, d])
-        px = np.concatenate([pixels, K.project(d)]) if len(d) else pixels
-        frame = _frame(k, px, pts)
-        if k >= 120:
-            ids = frame.ids.copy()
-            ids[len(points):] += 1000
-            frame = dataclasses.replace(frame, ids=ids)
-        bs = bodies.correct(frame, joints.predict(k / FPS) if k else None, None,
-                            DepthView(depth, K))
-        joints.correct(bs)
-        sets.append(bs)
+    sets = [bs for _, _, bs, _ in _door_frames(140, stop=45, back_at=120)]
     assert not [b for b in sets[119].bodies if not b.static][0].in_view
     back = next(k for k in range(120, 140)
                 if [b for b in sets[k].bodies if not b.static][0].in_view)
